@@ -1,0 +1,1 @@
+"""Applications built on legged_cmorl (viser explorer, deployment runner)."""

@@ -1,0 +1,1 @@
+"""viser preference explorer."""

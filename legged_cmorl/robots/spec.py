@@ -1,0 +1,58 @@
+"""The robot spec: what the tasks need to know about a robot beyond its MJCF.
+
+One folder per robot under `robots/<name>/` holds `scene.xml` (robot + floor + light), the robot MJCF it includes,
+and `robot.toml`, parsed into `RobotSpec` by `legged_cmorl.robots.load_robot` and validated against the MJCF.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    """A periodic contact reference: foot f is in stance while ((t / period_s + phase_offsets[f]) mod 1) < duty."""
+
+    kind: str  # "trot" (quadruped), "alternating" (biped), ...
+    period_s: float
+    duty: float  # stance fraction of the cycle, in (0, 1)
+    phase_offsets: tuple[float, ...]  # one per foot, in [0, 1), same order as RobotSpec.foot_geoms
+
+
+@dataclass(frozen=True)
+class CommandRanges:
+    """Velocity commands sampled uniformly per episode and resampled every `resample_s` seconds."""
+
+    lin_vel_x: tuple[float, float]  # m/s, forward
+    lin_vel_y: tuple[float, float]  # m/s, lateral; (0, 0) disables it
+    yaw_rate: tuple[float, float]  # rad/s
+    stand_fraction: float  # share of envs told to stand still (zero command)
+    resample_s: float
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    name: str
+    folder: Path
+    scene_xml: Path  # absolute path of the scene file to load
+    base_body: str  # the free-floating body whose pose is the "base"
+    imu_site: str  # site of the gyro/accelerometer sensors, on the base
+    joint_names: tuple[str, ...]  # action order; actuator i drives joint i
+    actuator_names: tuple[str, ...]  # position actuators, same order as joint_names
+    default_pose: tuple[float, ...]  # joint positions (rad) of the nominal stance, inside the joint ranges
+    kp: float  # position-actuator stiffness (Nm/rad), must equal the MJCF actuator's kp
+    kd: float  # damping (Nm s/rad), must equal the MJCF actuator's kv
+    torque_limit: float  # Nm, must equal the MJCF actuator's forcerange
+    action_scale: float  # joint target = default_pose + action_scale * action
+    foot_geoms: tuple[str, ...]  # contact geoms of the feet, one per foot
+    termination_bodies: tuple[str, ...]  # bodies whose floor contact ends an episode (base, thighs)
+    nominal_height: float  # m, base height standing in the default pose
+    min_height: float  # m, height constraint: cost 1 while the base is below it
+    max_tilt_deg: float  # balance constraint: cost 1 while the base tilts more than this
+    fall_height: float  # m, terminate below this base height
+    thresholds: dict[str, float]  # per-step constraint thresholds: {"foot_contact", "balance", "height"}
+    gait: GaitSpec
+    commands: CommandRanges
+    physics_dt: float  # MJCF timestep, s (validated against the MJCF option)
+    control_dt: float  # policy period, s; a multiple of physics_dt
