@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,3 +76,15 @@ def load_policy(path: str | os.PathLike, expect_task: str | None = None) -> Trai
     actor = actor_from_checkpoint(payload)
     meta = {k: v for k, v in payload.items() if k not in ("actor", "trainer_state")}
     return TrainedPolicy(actor=actor, meta=meta)
+
+
+SHIPPED_POLICIES_DIR = Path(__file__).resolve().parent / "policies"
+
+
+def shipped_policy_dir(task: str = "quadruped") -> Path:
+    """The run folder of the policy shipped in the package for `task` (used when a command gets no RUN_DIR)."""
+    folder = SHIPPED_POLICIES_DIR / task
+    if not (folder / "checkpoints" / "latest.pt").is_file():
+        known = sorted(p.name for p in SHIPPED_POLICIES_DIR.glob("*") if (p / "checkpoints" / "latest.pt").is_file())
+        raise CheckpointError(f"no shipped policy for task {task!r} (shipped: {known or 'none yet'}); pass a RUN_DIR")
+    return folder
