@@ -1,0 +1,89 @@
+"""`legged-cmorl eval RUN_DIR [--grid K] [--episodes E] [--json]`: score a run on a preference grid.
+
+Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and prints a table (or, with --json, the document).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from legged_cmorl.checkpoint import CheckpointError
+
+
+def _int_at_least(minimum: int, what: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum} ({what}), got {value}")
+        return value
+
+    return parse
+
+
+def _command(text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected vx,vy,yaw_rate (three numbers), got {text!r}")
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (its checkpoints/latest.pt) or a .pt file")
+    parser.add_argument("--grid", type=_int_at_least(2, "points per simplex edge"), default=None,
+                        help="preference points per simplex edge (2 objectives: K points; 3: K(K+1)/2); "
+                             "default 11 for 2 objectives, 6 for 3")
+    parser.add_argument("--episodes", type=_int_at_least(1, "episodes per preference"), default=4,
+                        help="episodes per preference, one fixed command each (default 4)")
+    parser.add_argument("--horizon", type=float, default=10.0, help="seconds per episode (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the env batch and the command set")
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount of the reported discounted returns")
+    parser.add_argument("--command", type=_command, action="append", default=None, metavar="VX,VY,YAW",
+                        help="evaluate this command (repeat once per episode) instead of sampled ones")
+    parser.add_argument("--max-envs", type=_int_at_least(1, "envs per batch"), default=1024,
+                        help="envs per batch; bigger grids run in chunks (default 1024)")
+    parser.add_argument("--domain-randomization", action="store_true",
+                        help="evaluate with the task's domain randomisation on (off by default)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/eval)")
+    parser.add_argument("--json", action="store_true", help="print the front.json document instead of a table")
+
+
+def main(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from legged_cmorl.evaluate.evaluation import evaluate, write_outputs
+    from legged_cmorl.evaluate.report import format_table
+    from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
+    from legged_cmorl.evaluate.subjects import subject_from_run
+
+    try:
+        subject = subject_from_run(args.run_dir)
+        commands = None
+        episodes = args.episodes
+        if args.command:
+            commands = np.asarray(args.command, dtype=np.float32)
+            episodes = len(commands)
+        config = RolloutConfig(
+            episodes=episodes, horizon_s=args.horizon, seed=args.seed, gamma=args.gamma, max_envs=args.max_envs,
+            env_overrides=domain_randomization_overrides(args.domain_randomization), commands=commands,
+        )
+        report = evaluate(subject, grid=args.grid, config=config)
+        out_dir = args.out if args.out is not None else subject.run_dir / "eval"
+        paths = write_outputs(report, out_dir)
+    except (CheckpointError, ValueError) as exc:
+        print(f"legged-cmorl eval: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_table(report))
+        print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0

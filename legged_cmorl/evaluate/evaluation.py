@@ -1,0 +1,59 @@
+"""One evaluation end to end: subject + grid + rollout settings -> front.json document -> RUN_DIR/eval/ files."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from legged_cmorl.evaluate.bounds import task_bounds
+from legged_cmorl.evaluate.grid import preference_grid
+from legged_cmorl.evaluate.report import build_report
+from legged_cmorl.evaluate.rollout import RolloutConfig, rollout_grid
+from legged_cmorl.evaluate.subjects import EvalSubject
+from legged_cmorl.io import atomic_write_text
+
+# Points per simplex edge when none is asked for: 11 w's for two objectives, 21 for three.
+DEFAULT_GRID = {1: 2, 2: 11, 3: 6}
+
+
+def default_grid(num_objectives: int) -> int:
+    return DEFAULT_GRID.get(num_objectives, 4)
+
+
+def evaluate(subject: EvalSubject, grid: int | None = None, config: RolloutConfig | None = None) -> dict[str, Any]:
+    """Roll the subject out on the preference grid and return the front.json document."""
+    config = config or RolloutConfig()
+    config.validate()
+    k = default_grid(subject.num_objectives) if grid is None else grid
+    preferences = preference_grid(subject.num_objectives, k)
+    # A one-env probe tells names, thresholds and bounds before the batch is built.
+    probe = subject.make_env(num_envs=1, seed=config.seed, **config.env_overrides)
+    names, constraints = tuple(probe.objective_names), tuple(probe.constraint_names)
+    lower, upper, cost_max, why = task_bounds(probe.task, names, constraints)
+    thresholds = np.asarray(probe.constraint_thresholds, dtype=np.float64)
+    del probe
+    rollout = rollout_grid(subject.policy, subject.make_env, preferences, lower, cost_max, config)
+    return build_report(
+        rollout, task=subject.task, objective_names=names, constraint_names=constraints, thresholds=thresholds,
+        objective_min=lower, objective_max=upper, cost_max=cost_max, bounds_source=why, grid=k, seed=config.seed,
+        subject={"algo": subject.algo, "source": subject.source, "iteration": subject.iteration,
+                 "run_dir": None if subject.run_dir is None else str(subject.run_dir)},
+    )
+
+
+def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
+    """front.json, front.png and constraints.png in `out_dir`, each written atomically."""
+    from legged_cmorl.evaluate.plots import plot_constraints, plot_front  # matplotlib only when plotting
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"front.json": out_dir / "front.json", "front.png": out_dir / "front.png",
+             "constraints.png": out_dir / "constraints.png"}
+    atomic_write_text(paths["front.json"], json.dumps(report, indent=2) + "\n")
+    plot_front(report, paths["front.png"])
+    plot_constraints(report, paths["constraints.png"])
+    return paths

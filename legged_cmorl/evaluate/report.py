@@ -1,0 +1,140 @@
+"""Turn grid rollouts into the `front.json` document: per-point statistics, the CP front and its metrics.
+
+A point's objectives and costs are means over its episodes of the per-step means, i.e. estimates of the expected
+per-step return, which is what the per-step thresholds bound. Feasibility is judged on those means (the CMDP
+constraint is on an expectation), with the margin threshold - cost kept per constraint so a reader can see by how
+much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from legged_cmorl.evaluate.metrics import (
+    constraint_margins,
+    cp_front_mask,
+    expected_utility,
+    hypervolume,
+    normalize,
+    own_utility,
+    sparsity,
+)
+from legged_cmorl.evaluate.rollout import GridRollout
+
+EVAL_FORMAT = "legged-cmorl-eval/1"
+
+
+def _floats(x: np.ndarray) -> list:
+    return np.asarray(x, dtype=np.float64).tolist()
+
+
+def build_report(
+    rollout: GridRollout,
+    *,
+    task: str,
+    objective_names: Sequence[str],
+    constraint_names: Sequence[str],
+    thresholds: np.ndarray,
+    objective_min: np.ndarray,
+    objective_max: np.ndarray,
+    cost_max: np.ndarray,
+    bounds_source: str,
+    grid: int,
+    seed: int,
+    subject: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    thresholds = np.asarray(thresholds, dtype=np.float64)
+    objectives = rollout.objectives.mean(axis=1)  # [P, N]
+    costs = rollout.costs.mean(axis=1)  # [P, M]
+    margins = constraint_margins(costs, thresholds)
+    feasible = np.all(margins >= 0.0, axis=1)
+    on_front = cp_front_mask(objectives, costs, thresholds)
+    normalized = normalize(objectives, objective_min, objective_max)
+    front_normalized = normalized[on_front]
+    preferences = rollout.preferences
+    horizon = rollout.horizon_steps
+    discount_sum = horizon if rollout.gamma == 1.0 else (1.0 - rollout.gamma**horizon) / (1.0 - rollout.gamma)
+
+    points = []
+    for p in range(preferences.shape[0]):
+        points.append({
+            "preference": _floats(preferences[p]),
+            "objectives": _floats(objectives[p]),
+            "costs": _floats(costs[p]),
+            "feasible": bool(feasible[p]),
+            "on_front": bool(on_front[p]),
+            "margins": _floats(margins[p]),
+            "objectives_std": _floats(rollout.objectives[p].std(axis=0)),
+            "costs_std": _floats(rollout.costs[p].std(axis=0)),
+            "objectives_normalized": _floats(normalized[p]),
+            "utility": float(preferences[p] @ normalized[p]),
+            "discounted_objectives": _floats(rollout.discounted_objectives[p].mean(axis=0)),
+            "discounted_costs": _floats(rollout.discounted_costs[p].mean(axis=0)),
+            "fall_rate": float(rollout.fell[p].mean()),
+            "mean_steps_alive": float(rollout.steps_alive[p].mean()),
+            "invalid_action_rate": float(rollout.invalid_actions[p].mean()),
+            "physics_reset_rate": float(rollout.physics_resets[p].mean()),
+        })
+
+    metrics = {
+        "hypervolume": hypervolume(front_normalized),
+        "sparsity": sparsity(front_normalized),
+        "expected_utility": expected_utility(preferences, front_normalized),
+        "own_utility": own_utility(preferences, normalized, feasible),
+        "front_size": int(on_front.sum()),
+        "feasible_fraction": float(feasible.mean()),
+        "fall_rate": float(rollout.fell.mean()),
+        "num_points": int(preferences.shape[0]),
+    }
+    return {
+        "format": EVAL_FORMAT,
+        "task": task,
+        "objective_names": list(objective_names),
+        "constraint_names": list(constraint_names),
+        "thresholds": _floats(thresholds),
+        "objective_bounds": {"min": _floats(objective_min), "max": _floats(objective_max), "source": bounds_source},
+        "cost_bounds": {"max": _floats(cost_max)},
+        "discounted_thresholds": _floats(thresholds * discount_sum),
+        "points": points,
+        "metrics": metrics,
+        "settings": {
+            "grid": int(grid),
+            "episodes": int(rollout.commands.shape[0]),
+            "horizon_steps": int(horizon),
+            "horizon_s": float(horizon * rollout.control_dt),
+            "control_dt": float(rollout.control_dt),
+            "gamma": float(rollout.gamma),
+            "seed": int(seed),
+            "commands": _floats(rollout.commands),
+            "env_overrides": rollout.env_overrides,
+        },
+        "subject": subject or {},
+    }
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A fixed-width table of the grid for the terminal, then the metrics on one line."""
+    obj_names, con_names = report["objective_names"], report["constraint_names"]
+    headers = ["w"] + list(obj_names) + [f"{n}<={t:.3g}" for n, t in zip(con_names, report["thresholds"])]
+    headers += ["falls", "feas", "front"]
+    rows = []
+    for point in report["points"]:
+        rows.append(
+            ["(" + ", ".join(f"{x:.2f}" for x in point["preference"]) + ")"]
+            + [f"{x:.4f}" for x in point["objectives"]] + [f"{x:.4f}" for x in point["costs"]]
+            + [f"{point['fall_rate']:.2f}", "yes" if point["feasible"] else "no", "*" if point["on_front"] else ""]
+        )
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(headers, widths))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows]
+    m = report["metrics"]
+
+    def show(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.4f}"
+
+    lines.append(f"hypervolume {show(m['hypervolume'])}  sparsity {show(m['sparsity'])}  expected_utility "
+                 f"{show(m['expected_utility'])}  own_utility {show(m['own_utility'])}  front {m['front_size']}/"
+                 f"{m['num_points']}  feasible {m['feasible_fraction']:.2f}  fall_rate {m['fall_rate']:.2f}")
+    return "\n".join(lines)

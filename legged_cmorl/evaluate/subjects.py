@@ -1,0 +1,89 @@
+"""What gets evaluated: a deterministic preference-conditioned policy plus the env it acts in.
+
+Evaluation only needs a callable `policy(obs [B, obs_dim], preference [B, N]) -> actions [B, action_dim]` (numpy
+in, numpy out) and a way to make the task's env. Every method — the CoMOGA universal actor, a baseline trained with
+stock rsl_rl PPO-Lagrangian on observations with w appended — becomes an `EvalSubject`, and one code path scores
+them all, so their fronts are comparable by construction.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+import torch
+
+from legged_cmorl.checkpoint import resolve_checkpoint
+
+
+class PreferencePolicy(Protocol):
+    def __call__(self, obs: np.ndarray, preference: np.ndarray) -> np.ndarray:
+        """Deterministic actions [B, action_dim] for observations [B, obs_dim] and preferences [B, N]."""
+
+
+@dataclass
+class EvalSubject:
+    policy: PreferencePolicy
+    task: str
+    num_objectives: int
+    task_overrides: dict[str, Any] = field(default_factory=dict)
+    algo: str = "unknown"
+    source: str = ""  # the checkpoint file, for the record
+    iteration: int | None = None
+    run_dir: Path | None = None  # the run folder, when there is one; eval/ goes there
+
+    def make_env(self, num_envs: int, seed: int = 0, **overrides: Any):
+        """The task's env with the training overrides, then the evaluation's own (which win)."""
+        from legged_cmorl.envs import make
+
+        return make(self.task, num_envs=num_envs, seed=seed, **{**self.task_overrides, **overrides})
+
+
+def run_dir_of(checkpoint: Path) -> Path:
+    """The run folder of a checkpoint file: RUN_DIR for RUN_DIR/checkpoints/x.pt, else the file's folder."""
+    parent = checkpoint.parent
+    return parent.parent if parent.name == "checkpoints" else parent
+
+
+def subject_from_run(path: str | os.PathLike) -> EvalSubject:
+    """A run folder (its checkpoints/latest.pt) or a checkpoint file of this project's format."""
+    from legged_cmorl.policy import load_policy
+
+    checkpoint = resolve_checkpoint(path)
+    trained = load_policy(checkpoint)
+    meta = trained.meta
+    return EvalSubject(
+        policy=trained.act,
+        task=meta["task"],
+        num_objectives=int(meta["num_objectives"]),
+        task_overrides=dict(meta["task_overrides"]),
+        algo=str(meta["algo"]),
+        source=str(checkpoint),
+        iteration=int(meta["iteration"]),
+        run_dir=run_dir_of(checkpoint),
+    )
+
+
+class PreferenceAppendedPolicy:
+    """A network that reads [obs, w] concatenated (an rsl_rl actor trained on the VecEnv adapter with the
+    preference appended to the observation), wrapped into the evaluation's `policy(obs, w)` signature.
+
+    `actor` maps a float32 tensor [B, obs_dim + N] to the action mean [B, action_dim]; any observation
+    normalisation must happen inside it, as it did during training.
+    """
+
+    def __init__(self, actor: Callable[[torch.Tensor], torch.Tensor]) -> None:
+        self.actor = actor
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray, preference: np.ndarray) -> np.ndarray:
+        obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        w_t = torch.as_tensor(np.asarray(preference, dtype=np.float32))
+        if w_t.ndim == 1:
+            w_t = w_t.expand(obs_t.shape[0], -1)
+        if w_t.shape[0] != obs_t.shape[0]:
+            raise ValueError(f"preference: expected {obs_t.shape[0]} rows (one per observation), got {w_t.shape[0]}")
+        return self.actor(torch.cat([obs_t, w_t], dim=-1)).detach().cpu().numpy()
