@@ -1,0 +1,184 @@
+"""CoMOGA's per-preference step: conflict-averse aggregation of objective gradients under linearised cost constraints.
+
+`aggregate` follows /work/shared/COMOGA.md (steps 2-7) and docs/algorithm.md:
+
+1. solve (H + damping I) y = r for the N + M gradients r = [g; b] with one block CG (one batched FVP per iteration);
+2. form the Gram matrix r_i^T H^-1 r_j from the CG solutions;
+3. `dual_qp.plan_step` solves the dual QP (piqp) on that Gram matrix -> coefficients, mode, fallbacks;
+4. step = coefficients @ Y, then shrink onto the trust region if 1/2 x^T H x > eps (measured with one more FVP, so
+   CG error in the Gram matrix cannot push the step outside the region).
+
+Only steps 1 and 4 touch D-dimensional vectors; step 3 is a function of reduced quantities, so data-parallel ranks
+can all-reduce the gradients (and the FVP) and then solve identically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from legged_cmorl.algo import dual_qp
+from legged_cmorl.algo.fisher import FisherVP, as_block_fvp, solve_many
+
+_SIMPLEX_TOL = 1e-4
+
+
+@dataclass
+class AggregateResult:
+    """The step for one preference and what went into it (all diagnostics are plain floats / numpy arrays)."""
+
+    step: torch.Tensor  # [D], add to the flat parameters
+    mode: str  # "normal" (Eq. 5) or "recovery" (Eq. 6)
+    infeasible: bool  # the linearised QP had no solution; see `fallback`
+    fallback: str  # "none", "relaxed_objectives", "pareto_stationary", "min_norm_costs", "violation_sum", "zero"
+    objective_multipliers: np.ndarray  # [N]
+    cost_multipliers: np.ndarray  # [M]
+    qp_status: str
+    qp_solve_time: float  # seconds inside piqp
+    qp_iterations: int
+    cg_residuals: np.ndarray  # [N + M], ||r - (H + damping I) y|| / ||r|| per right-hand side
+    cg_iterations: int
+    max_improvement: np.ndarray  # [N], e_i = sqrt(2 eps g_i^T H^-1 g_i)
+    predicted_objective_change: np.ndarray  # [N], g_i^T step
+    predicted_cost_change: np.ndarray  # [M], b_k^T step
+    kl_quadratic: float  # 1/2 step^T (H + damping I) step, after scaling
+    scale: float  # factor applied to reach the trust region (1.0 when inside)
+    relaxation: float  # fraction of the objective targets kept (1.0 unless the normal QP was infeasible)
+    dropped_rows: list[int] = field(default_factory=list)  # rows with an exactly zero gradient
+
+    def log_dict(self, prefix: str = "comoga/") -> dict[str, float]:
+        """Scalars for TensorBoard / metrics.jsonl."""
+        out: dict[str, Any] = {
+            "recovery": float(self.mode == "recovery"),
+            "infeasible": float(self.infeasible),
+            "qp_solve_time": self.qp_solve_time,
+            "cg_residual_max": float(np.max(self.cg_residuals, initial=0.0)),
+            "kl_quadratic": self.kl_quadratic,
+            "scale": self.scale,
+            "relaxation": self.relaxation,
+        }
+        return {prefix + k: float(v) for k, v in out.items()}
+
+
+def _as_matrix(value: Any, name: str, width: int | None) -> torch.Tensor:
+    t = torch.as_tensor(value)
+    if t.dim() == 1 and width is not None and t.numel() == 0:
+        t = t.reshape(0, width)
+    if t.dim() != 2:
+        raise ValueError(f"{name}: expected a 2-D [rows, D] tensor, got shape {tuple(t.shape)}")
+    if width is not None and t.shape[1] != width:
+        raise ValueError(f"{name}: expected D={width} columns (as obj_grads), got {t.shape[1]}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name}: contains NaN or inf")
+    return t
+
+
+def _as_vector(value: Any, name: str, length: int) -> np.ndarray:
+    arr = np.asarray(value.detach().cpu() if isinstance(value, torch.Tensor) else value, dtype=np.float64).reshape(-1)
+    if arr.shape != (length,):
+        raise ValueError(f"{name}: expected {length} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    return arr
+
+
+def validate_inputs(
+    obj_grads: Any, con_grads: Any, con_margins: Any, preference: Any, max_kl: float, cg_iters: int, damping: float
+) -> tuple[torch.Tensor, torch.Tensor, np.ndarray, np.ndarray]:
+    """Shapes, finiteness and the simplex; every error names the argument and what was expected."""
+    g = _as_matrix(obj_grads, "obj_grads", None)
+    if g.shape[0] < 1:
+        raise ValueError("obj_grads: expected at least one objective row")
+    b = _as_matrix(torch.zeros(0, g.shape[1]) if con_grads is None else con_grads, "con_grads", g.shape[1]).to(g)
+    m = _as_vector([] if con_margins is None else con_margins, "con_margins", b.shape[0])
+    w = _as_vector(preference, "preference", g.shape[0])
+    if np.any(w < -_SIMPLEX_TOL) or abs(w.sum() - 1.0) > _SIMPLEX_TOL:
+        raise ValueError(f"preference: expected a point of the simplex (w >= 0, sum 1), got {w.tolist()}")
+    w = np.clip(w, 0.0, None)
+    w = w / w.sum()
+    if not (np.isfinite(max_kl) and max_kl > 0):
+        raise ValueError(f"max_kl: expected a positive number, got {max_kl}")
+    if int(cg_iters) < 1:
+        raise ValueError(f"cg_iters: expected >= 1, got {cg_iters}")
+    if not (np.isfinite(damping) and damping >= 0):
+        raise ValueError(f"damping: expected >= 0, got {damping}")
+    return g, b, m, w
+
+
+def aggregate(
+    obj_grads: torch.Tensor,
+    con_grads: torch.Tensor | None,
+    con_margins: Any,
+    preference: Any,
+    fisher_vp: FisherVP,
+    max_kl: float,
+    cg_iters: int = 10,
+    damping: float = 0.1,
+    *,
+    cg_rtol: float = 1e-10,
+) -> AggregateResult:
+    """The CoMOGA step for one preference.
+
+    obj_grads [N, D]: gradients of the objectives' surrogates (ascent directions); con_grads [M, D] (or None / [0, D]):
+    gradients of the costs' surrogates; con_margins [M]: J_Ck - d_k (> 0 violated -> recovery step); preference [N]
+    on the simplex; fisher_vp: H v without damping, [D] -> [D] (or [K, D] -> [K, D] if it has ``.batched = True``,
+    then the N + M CG solves share one product per iteration); max_kl: eps of 1/2 x^T H x <= eps.
+    """
+    g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
+    n_obj, n_con = g.shape[0], b.shape[0]
+    rows = torch.cat([g, b], dim=0)
+    cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
+    solutions = cg.solutions
+    gram = (rows.double() @ solutions.double().T).cpu().numpy()
+    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl)
+    return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg)
+
+
+def finish_step(
+    plan: dual_qp.QPPlan,
+    rows: torch.Tensor,
+    solutions: torch.Tensor,
+    fisher_vp: FisherVP,
+    damping: float,
+    max_kl: float,
+    n_obj: int,
+    gram: np.ndarray,
+    cg: Any,
+) -> AggregateResult:
+    """Assemble x = coefficients @ H^-1 rows, measure its quadratic KL with one FVP and shrink onto the region."""
+    coeffs = torch.as_tensor(plan.coefficients, dtype=solutions.dtype, device=solutions.device)
+    step = coeffs @ solutions
+    kl = 0.0
+    if bool(step.abs().max() > 0):
+        hx = as_block_fvp(fisher_vp)(step.unsqueeze(0))[0] + damping * step
+        kl = 0.5 * float(step.double() @ hx.double())
+    scale = 1.0
+    if kl > max_kl:
+        scale = float(np.sqrt(max_kl / kl))
+        step = step * scale
+        kl = max_kl
+    change = (rows.double() @ step.double()).cpu().numpy()
+    e = np.sqrt(2.0 * max_kl * np.clip(np.diag(gram)[:n_obj], 0.0, None))
+    return AggregateResult(
+        step=step,
+        mode=plan.mode,
+        infeasible=plan.infeasible,
+        fallback=plan.fallback,
+        objective_multipliers=plan.multipliers[:n_obj],
+        cost_multipliers=plan.multipliers[n_obj:],
+        qp_status=plan.status,
+        qp_solve_time=plan.solve_time,
+        qp_iterations=plan.iterations,
+        cg_residuals=cg.relative_residuals.double().cpu().numpy(),
+        cg_iterations=int(cg.iterations),
+        max_improvement=e,
+        predicted_objective_change=change[:n_obj],
+        predicted_cost_change=change[n_obj:],
+        kl_quadratic=kl,
+        scale=scale,
+        relaxation=plan.relaxation,
+        dropped_rows=plan.dropped_rows,
+    )
