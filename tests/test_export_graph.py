@@ -21,6 +21,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:D
 
 DEFAULT_POSE = np.linspace(-1.0, 1.0, NU).astype(np.float32)
 ACTION_SCALE = 0.25
+ACTION_CLIP = 0.5  # small, so that some random actions exceed it and the clip is exercised
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def exported(tmp_path_factory):
     save_checkpoint(folder / "ckpt.pt", checkpoint_payload(actor, "quadruped", ["a", "b", "c"],
                                                            ["foot_contact", "balance", "height"], config=config))
     policy = load_policy(folder / "ckpt.pt")
-    deployable = DeployablePolicy(policy.actor, DEFAULT_POSE.tolist(), ACTION_SCALE)
+    deployable = DeployablePolicy(policy.actor, DEFAULT_POSE.tolist(), ACTION_SCALE, ACTION_CLIP)
     (folder / "policy.onnx").write_bytes(onnx_bytes(deployable, {"answer": "42"}))
     (folder / "policy.pt").write_bytes(torchscript_bytes(deployable, {"policy.json": '{"k": 1}'}))
     return policy, folder
@@ -50,18 +51,19 @@ def test_onnx_and_torchscript_match_trained_policy(exported, batch):
     policy, folder = exported
     obs, preference = _inputs(batch, seed=batch)
     reference = policy.act(obs, preference)
-    assert np.abs(reference).max() > 0.1, "reference actions too small for the comparison to mean anything"
+    assert np.abs(reference).max() > ACTION_CLIP, "reference actions too small for the comparison to mean anything"
+    expected_targets = DEFAULT_POSE + ACTION_SCALE * np.clip(reference, -ACTION_CLIP, ACTION_CLIP)
 
     session = onnx_session(folder / "policy.onnx")
     actions, targets = session.run(["actions", "joint_targets"], {"obs": obs, "preference": preference})
     assert actions.shape == (batch, NU) and actions.dtype == np.float32
     assert np.abs(actions - reference).max() < 1e-5
-    np.testing.assert_allclose(targets, DEFAULT_POSE + ACTION_SCALE * reference, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(targets, expected_targets, atol=1e-5, rtol=0)
 
     scripted = torch.jit.load(io.BytesIO((folder / "policy.pt").read_bytes()))
     ts_actions, ts_targets = scripted(torch.from_numpy(obs), torch.from_numpy(preference))
     assert np.abs(ts_actions.numpy() - reference).max() < 1e-5
-    np.testing.assert_allclose(ts_targets.numpy(), DEFAULT_POSE + ACTION_SCALE * reference, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(ts_targets.numpy(), expected_targets, atol=1e-5, rtol=0)
 
 
 def test_normaliser_and_preference_matter(exported):
@@ -95,7 +97,7 @@ def test_onnx_file_is_self_contained_and_valid(exported):
     assert {p.key: p.value for p in model.metadata_props} == {"answer": "42"}
     # The minimal graph: no shape plumbing, no training-only ops.
     assert [n.op_type for n in model.graph.node] == ["Sub", "Div", "Concat", "Gemm", "Elu", "Gemm", "Elu", "Gemm",
-                                                     "Mul", "Add"]
+                                                     "Clip", "Mul", "Add"]
 
 
 def test_torchscript_carries_extra_files(exported):

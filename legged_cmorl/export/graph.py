@@ -3,7 +3,8 @@
 Both files compute the same thing, `DeployablePolicy.forward`:
 
     actions       = actor(obs, preference)                 the deterministic mean, normaliser baked in
-    joint_targets = default_pose + action_scale * actions  what the position actuators (or a robot's PD loop) track
+    joint_targets = default_pose + action_scale * clip(actions, -action_clip, action_clip)
+                                                           what the position actuators (or a robot's PD loop) track
 
 `actions` are *scaled offsets* from the default pose in action units; `joint_targets` are absolute joint positions
 in radians. A robot loop needs only `joint_targets`; `actions` is what the next observation's "last action" term
@@ -38,7 +39,8 @@ ONNX_OPSET = 20
 class DeployablePolicy(nn.Module):
     """obs [B, obs_dim], preference [B, N] -> (actions [B, nu], joint_targets [B, nu]); eval mode, no gradients."""
 
-    def __init__(self, actor: UniversalActor, default_pose: Sequence[float], action_scale: float) -> None:
+    def __init__(self, actor: UniversalActor, default_pose: Sequence[float], action_scale: float,
+                 action_clip: float | None = None) -> None:
         super().__init__()
         if len(default_pose) != actor.action_dim:
             raise ValueError(f"default_pose: expected {actor.action_dim} joint positions (one per action), "
@@ -47,12 +49,15 @@ class DeployablePolicy(nn.Module):
         self.actor = copy.deepcopy(actor).eval()
         self.register_buffer("default_pose", torch.tensor(list(default_pose), dtype=torch.float32).unsqueeze(0))
         self.action_scale = float(action_scale)
+        # The env clips actions before scaling; the same clip here keeps joint_targets equal to what it applies.
+        self.action_clip = float("inf") if action_clip is None else float(action_clip)
         for p in self.parameters():
             p.requires_grad_(False)
 
     def forward(self, obs: torch.Tensor, preference: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         actions = self.actor(obs, preference)
-        return actions, self.default_pose + self.action_scale * actions
+        clipped = torch.clamp(actions, -self.action_clip, self.action_clip)
+        return actions, self.default_pose + self.action_scale * clipped
 
 
 def _example_inputs(policy: DeployablePolicy, batch: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
