@@ -19,6 +19,6 @@
     <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1" conaffinity="2" condim="3"
           friction="1.0 0.005 0.0001"/>
-    <camera name="track" mode="trackcom" pos="1.2 -1.2 0.7" xyaxes="1 1 0 -0.3 0.3 0.85"/>
+    <camera name="track" mode="trackcom" pos="1.2 -1.2 0.75" xyaxes="1 1 0 -0.2 0.2 0.9"/>
   </worldbody>
 </mujoco>
