@@ -53,9 +53,10 @@ def plot_front(report: dict[str, Any], path: str | os.PathLike) -> None:
         if (~feasible).any():
             ax.scatter(j[~feasible, a], j[~feasible, b], c=w[~feasible, 0], cmap="viridis", norm=norm, s=46,
                        marker="x", linewidths=1.6, label="infeasible", zorder=3)
-        if front.any():
+        if front.any() and j.shape[1] == 2:  # in projections of N > 2 objectives a joining line would mislead
             order = np.argsort(j[front, a])
             ax.plot(j[front, a][order], j[front, b][order], color="crimson", lw=1.2, zorder=2)
+        if front.any():
             ax.scatter(j[front, a], j[front, b], s=150, facecolors="none", edgecolors="crimson", linewidths=1.4,
                        label="CP front", zorder=4)
         for i in range(len(w)):
@@ -63,6 +64,7 @@ def plot_front(report: dict[str, Any], path: str | os.PathLike) -> None:
                         fontsize=6, color="dimgray")
         ax.set_xlabel(f"{names[a]} (mean per step)")
         ax.set_ylabel(f"{names[b]} (mean per step)")
+        ax.margins(0.15)  # room for the preference labels
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     colorbar = fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=axes[0].tolist())

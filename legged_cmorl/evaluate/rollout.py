@@ -21,7 +21,7 @@ import numpy as np
 from legged_cmorl.evaluate.subjects import PreferencePolicy
 
 # Overrides every evaluation env gets; `env_overrides` of the config may add to them (e.g. domain randomisation).
-EVAL_OVERRIDES: dict[str, Any] = {"resample_commands": False}
+EVAL_OVERRIDES: dict[str, Any] = {"resample_commands": False, "randomize": False}
 
 
 @dataclass
@@ -214,5 +214,8 @@ def _rollout_chunk(
 
 
 def domain_randomization_overrides(enabled: bool) -> dict[str, Any]:
-    """The env overrides that switch the task's domain randomisation on or off for evaluation."""
-    return {"domain_randomization": bool(enabled)}
+    """The env overrides that switch the task's domain randomisation on or off for evaluation.
+
+    `randomize=False` also removes the initial-state noise and pushes: every episode with the same command starts
+    from the same state, so evaluation numbers are exact functions of (policy, preference, command)."""
+    return {"randomize": bool(enabled)}
