@@ -185,7 +185,8 @@ def test_standing_check_detects_a_robot_without_torque(specs):
 
 
 # --------------------------------------------------------------------------------------------------------------
-# Broken folders. Each case edits one file of a temp copy and names the field the error must mention.
+# Broken folders. Each case edits one file of a temp copy and names the field the error must mention and a part of
+# the expected value it must give.
 
 
 def _sub(pattern: str, repl: str, flags: int = re.M) -> Callable[[str], str]:
@@ -244,19 +245,28 @@ TOML_CASES = {
     "not TOML": (_sub(r"^kp = 40\.0", "kp = = 40"), "robot.toml", "TOML"),
 }
 
-MJCF_CASES = {
-    "MJCF kp differs from robot.toml": (_sub(r'<position kp="40"', '<position kp="45"'), "kp", "45"),
-    "MJCF forcerange missing": (_sub(r' forcerange="-25 25"', ""), "torque_limit", "forcerange"),
+Q = "quadruped.xml"
+MJCF_CASES = {  # (file, edit, field, expected)
+    "MJCF kp differs from robot.toml": (Q, _sub(r'<position kp="40"', '<position kp="45"'), "kp", "45"),
+    "MJCF forcerange missing": (Q, _sub(r' forcerange="-25 25"', ""), "torque_limit", "forcerange"),
     "MJCF actuator on another joint": (
-        _sub(r'name="FL_hip_joint" joint="FL_hip_joint"', 'name="FL_hip_joint" joint="FL_thigh_joint"'),
+        Q, _sub(r'name="FL_hip_joint" joint="FL_hip_joint"', 'name="FL_hip_joint" joint="FL_thigh_joint"'),
         "actuators[0]", "FL_hip_joint"),
     "MJCF motor, not a servo": (
-        _sub(r'<position class="quadruped" name="FL_hip_joint" joint="FL_hip_joint"/>',
-             '<motor name="FL_hip_joint" joint="FL_hip_joint" ctrlrange="-1 1"/>'), "actuators[0]", "position"),
-    "MJCF home key missing": (_sub(r'<key name="home"', '<key name="rest"'), "default_pose", "home"),
-    "MJCF home ctrl differs": (_sub(r'ctrl="0 0\.9 -1\.8', 'ctrl="0 0.7 -1.8'), "default_pose[1]", "ctrl"),
-    "MJCF timestep differs": (_sub(r'timestep="0\.005"', 'timestep="0.004"'), "physics_dt", "0.004"),
-    "MJCF does not compile": (_sub(r"</worldbody>", "</worldbody><bogus/>"), "scene", "does not compile"),
+        Q, _sub(r'<position class="quadruped" name="FL_hip_joint" joint="FL_hip_joint"/>',
+                '<motor name="FL_hip_joint" joint="FL_hip_joint" ctrlrange="-1 1"/>'),
+        "actuators[0]", "position"),
+    "MJCF actuators declared out of order": (
+        Q, _sub(r'(    <position class="quadruped" name="FL_hip_joint" joint="FL_hip_joint"/>\n)'
+                r'(    <position class="quadruped" name="FL_thigh_joint" joint="FL_thigh_joint"/>\n)', r"\2\1"),
+        "actuators[0]", "as MJCF actuator 0"),
+    "MJCF home key missing": (Q, _sub(r'<key name="home"', '<key name="rest"'), "default_pose", "home"),
+    "MJCF home ctrl differs": (Q, _sub(r'ctrl="0 0\.9 -1\.8', 'ctrl="0 0.7 -1.8'), "default_pose[1]", "ctrl"),
+    "MJCF timestep differs": (Q, _sub(r'timestep="0\.005"', 'timestep="0.004"'), "physics_dt", "0.004"),
+    "MJCF does not compile": (Q, _sub(r"</worldbody>", "</worldbody><bogus/>"), "scene", "does not compile"),
+    "scene without a floor plane": (
+        "scene.xml", _sub(r'<geom name="floor" type="plane" size="0 0 0.05"', '<geom name="floor" type="box" size="5 5 0.05"'),
+        "scene", "plane"),
 }
 
 
@@ -281,8 +291,8 @@ def test_broken_robot_toml_names_the_field(case, tmp_path):
 
 @pytest.mark.parametrize("case", sorted(MJCF_CASES))
 def test_broken_mjcf_names_the_field(case, tmp_path):
-    edit, field, expected = MJCF_CASES[case]
-    folder = _broken_copy(tmp_path, "quadruped.xml", edit)
+    file, edit, field, expected = MJCF_CASES[case]
+    folder = _broken_copy(tmp_path, file, edit)
     with pytest.raises(RobotSpecError) as info:
         load_robot(folder)
     msg = str(info.value)

@@ -36,7 +36,7 @@ ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"  # the repository's 
 
 
 def robots_dir() -> Path:
-    """The folder holding one sub-folder per robot: `$LEGGED_CMORL_ROBOTS` if set (read on every call), else ROBOTS_DIR."""
+    """The folder of robot folders: `$LEGGED_CMORL_ROBOTS` if set (read on every call), else ROBOTS_DIR."""
     override = os.environ.get("LEGGED_CMORL_ROBOTS")
     return Path(override).expanduser().resolve() if override else ROBOTS_DIR
 
@@ -211,86 +211,111 @@ def _compile(ctx: _Ctx, scene: Path) -> mujoco.MjModel:
 
 
 def _check_model(ctx: _Ctx, model: mujoco.MjModel, v: dict[str, Any]) -> None:
-    J = mujoco.mjtObj
-    base = _id(model, J.mjOBJ_BODY, v["base_body"])
+    """Every fact robot.toml repeats from the MJCF must agree with the compiled model."""
+    _check_floor_and_base(ctx, model, v)
+    joint_ids = _check_joints_and_actuators(ctx, model, v)
+    _check_pose(ctx, model, joint_ids, v)
+    _check_home_key(ctx, model, joint_ids, v)
+    _check_contact_geoms(ctx, model, v)
+    _check_timing(ctx, model, v)
+
+
+_J = mujoco.mjtObj
+_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
+_HINGE_OR_SLIDE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+_PLANE = int(mujoco.mjtGeom.mjGEOM_PLANE)
+
+
+def _check_floor_and_base(ctx: _Ctx, model: mujoco.MjModel, v: dict[str, Any]) -> None:
+    if not any(model.geom_bodyid[g] == 0 and int(model.geom_type[g]) == _PLANE for g in range(model.ngeom)):
+        # the envs detect foot and termination contacts against this floor
+        raise ctx.fail("scene", f"{v['scene']} has no plane geom in the worldbody",
+                       'a floor: <geom name="floor" type="plane"/> in the worldbody')
+    base = _id(model, _J.mjOBJ_BODY, v["base_body"])
     if base < 0:
         raise ctx.fail("base_body", f"{v['base_body']!r} is not a body of {v['scene']}",
-                       f"one of {_names(model, J.mjOBJ_BODY, model.nbody)[1:]}")
-    free = [j for j in range(model.njnt) if model.jnt_bodyid[j] == base and int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)]
-    if not free:
+                       f"one of {_names(model, _J.mjOBJ_BODY, model.nbody)[1:]}")
+    if not any(model.jnt_bodyid[j] == base and int(model.jnt_type[j]) == _FREE for j in range(model.njnt)):
         raise ctx.fail("base_body", f"body {v['base_body']!r} has no free joint", "the free-floating base body")
-
-    site = _id(model, J.mjOBJ_SITE, v["imu_site"])
+    site = _id(model, _J.mjOBJ_SITE, v["imu_site"])
     if site < 0:
         raise ctx.fail("imu_site", f"{v['imu_site']!r} is not a site of {v['scene']}",
-                       f"one of {_names(model, J.mjOBJ_SITE, model.nsite)}")
+                       f"one of {_names(model, _J.mjOBJ_SITE, model.nsite)}")
     if model.site_bodyid[site] != base:
         raise ctx.fail("imu_site", f"site {v['imu_site']!r} is on body "
-                       f"{_name(model, J.mjOBJ_BODY, model.site_bodyid[site])!r}", f"a site on {v['base_body']!r}")
+                       f"{_name(model, _J.mjOBJ_BODY, model.site_bodyid[site])!r}", f"a site on {v['base_body']!r}")
 
+
+def _check_joints_and_actuators(ctx: _Ctx, model: mujoco.MjModel, v: dict[str, Any]) -> list[int]:
+    """Actuator i must drive joint i: the envs write actions straight into ctrl in this order."""
     joints, actuators = v["joints"], v["actuators"]
-    hinge_names = [_name(model, J.mjOBJ_JOINT, j) for j in range(model.njnt)
-                   if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
+    hinge_names = [_name(model, _J.mjOBJ_JOINT, j) for j in range(model.njnt)
+                   if int(model.jnt_type[j]) in _HINGE_OR_SLIDE]
     joint_ids = []
     for i, name in enumerate(joints):
-        j = _id(model, J.mjOBJ_JOINT, name)
-        if j < 0 or name not in hinge_names:
+        if name not in hinge_names:
             raise ctx.fail(f"joints[{i}]", f"{name!r} is not a hinge/slide joint of {v['scene']}",
                            f"one of {hinge_names}")
-        joint_ids.append(j)
+        joint_ids.append(_id(model, _J.mjOBJ_JOINT, name))
     if len(joints) != model.nu:
         raise ctx.fail("joints", f"{len(joints)} joints but the MJCF has {model.nu} actuators",
                        f"{model.nu} joints, one per actuator")
     if len(actuators) != len(joints):
         raise ctx.fail("actuators", f"{len(actuators)} names for {len(joints)} joints", f"{len(joints)} names")
 
-    act_names = _names(model, J.mjOBJ_ACTUATOR, model.nu)
+    act_names = _names(model, _J.mjOBJ_ACTUATOR, model.nu)
+    drives_joint = [int(model.actuator_trntype[k]) == _TRN_JOINT for k in range(model.nu)]
     for i, (name, j) in enumerate(zip(actuators, joint_ids)):
-        a = _id(model, J.mjOBJ_ACTUATOR, name)
+        a = _id(model, _J.mjOBJ_ACTUATOR, name)
         if a < 0:
             raise ctx.fail(f"actuators[{i}]", f"{name!r} is not an actuator of {v['scene']}", f"one of {act_names}")
-        if int(model.actuator_trntype[a]) != _TRN_JOINT or model.actuator_trnid[a, 0] != j:
-            driven = (_name(model, J.mjOBJ_JOINT, model.actuator_trnid[a, 0])
-                      if int(model.actuator_trntype[a]) == _TRN_JOINT else "no joint")
-            drivers = [act_names[k] for k in range(model.nu) if int(model.actuator_trntype[k]) == _TRN_JOINT
-                       and model.actuator_trnid[k, 0] == j]
-            raise ctx.fail(f"actuators[{i}]", f"{name!r} drives {driven!r}, not joints[{i}] = {joints[i]!r}",
-                           f"the actuator driving {joints[i]!r}: {drivers or 'none in the MJCF'}")
+        if a != i or not drives_joint[a] or model.actuator_trnid[a, 0] != j:
+            driven = _name(model, _J.mjOBJ_JOINT, model.actuator_trnid[a, 0]) if drives_joint[a] else "no joint"
+            drivers = [act_names[k] for k in range(model.nu) if drives_joint[k] and model.actuator_trnid[k, 0] == j]
+            problem = (f"{name!r} drives {driven!r}, not joints[{i}] = {joints[i]!r}" if a == i or driven != joints[i]
+                       else f"{name!r} is actuator {a} in the MJCF, not {i}")
+            raise ctx.fail(f"actuators[{i}]", problem,
+                           f"the actuator driving {joints[i]!r} as MJCF actuator {i}: "
+                           f"{drivers or 'none in the MJCF'}")
         _check_position_actuator(ctx, model, a, i, v)
+    return joint_ids
 
+
+def _check_pose(ctx: _Ctx, model: mujoco.MjModel, joint_ids: list[int], v: dict[str, Any]) -> None:
     pose = v["default_pose"]
-    if len(pose) != len(joints):
-        raise ctx.fail("default_pose", f"{len(pose)} values for {len(joints)} joints", f"{len(joints)} values")
+    if len(pose) != len(joint_ids):
+        raise ctx.fail("default_pose", f"{len(pose)} values for {len(joint_ids)} joints", f"{len(joint_ids)} values")
     for i, (q, j) in enumerate(zip(pose, joint_ids)):
-        if model.jnt_limited[j]:
-            lo, hi = model.jnt_range[j]
-            if not lo <= q <= hi:
-                raise ctx.fail(f"default_pose[{i}]", f"{q} is outside the range of {joints[i]!r}",
-                               f"a value in [{lo:g}, {hi:g}]")
-    _check_home_key(ctx, model, joint_ids, v)
+        lo, hi = model.jnt_range[j]
+        if model.jnt_limited[j] and not lo <= q <= hi:
+            raise ctx.fail(f"default_pose[{i}]", f"{q} is outside the range of {v['joints'][i]!r}",
+                           f"a value in [{lo:g}, {hi:g}]")
 
-    geom_names = _names(model, J.mjOBJ_GEOM, model.ngeom)
+
+def _check_contact_geoms(ctx: _Ctx, model: mujoco.MjModel, v: dict[str, Any]) -> None:
+    geom_names = [n for n in _names(model, _J.mjOBJ_GEOM, model.ngeom) if not n.startswith("#")]
     for i, name in enumerate(v["foot_geoms"]):
-        g = _id(model, J.mjOBJ_GEOM, name)
+        g = _id(model, _J.mjOBJ_GEOM, name)
         if g < 0:
-            raise ctx.fail(f"foot_geoms[{i}]", f"{name!r} is not a geom of {v['scene']}",
-                           f"one of {[n for n in geom_names if not n.startswith('#')]}")
+            raise ctx.fail(f"foot_geoms[{i}]", f"{name!r} is not a geom of {v['scene']}", f"one of {geom_names}")
         if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
             raise ctx.fail(f"foot_geoms[{i}]", f"geom {name!r} has contype=conaffinity=0 and never touches the floor",
                            "a colliding geom")
-    body_names = _names(model, J.mjOBJ_BODY, model.nbody)
+    body_names = _names(model, _J.mjOBJ_BODY, model.nbody)[1:]
     for i, name in enumerate(v["termination_bodies"]):
-        if _id(model, J.mjOBJ_BODY, name) <= 0:
+        if _id(model, _J.mjOBJ_BODY, name) <= 0:
             raise ctx.fail(f"termination_bodies[{i}]", f"{name!r} is not a body of {v['scene']}",
-                           f"one of {body_names[1:]}")
+                           f"one of {body_names}")
 
-    if not _close(v["physics_dt"], float(model.opt.timestep)):
-        raise ctx.fail("physics_dt", f"{v['physics_dt']} differs from the MJCF timestep",
-                       f"{model.opt.timestep:g} (option timestep)")
-    ratio = v["control_dt"] / model.opt.timestep
-    if v["control_dt"] <= 0 or round(ratio) < 1 or not _close(ratio, round(ratio)):
-        raise ctx.fail("control_dt", f"{v['control_dt']} is not a multiple of the MJCF timestep {model.opt.timestep:g}",
-                       f"k * {model.opt.timestep:g} for an integer k >= 1, e.g. {max(1, round(ratio)) * model.opt.timestep:g}")
+
+def _check_timing(ctx: _Ctx, model: mujoco.MjModel, v: dict[str, Any]) -> None:
+    dt = float(model.opt.timestep)
+    if not _close(v["physics_dt"], dt):
+        raise ctx.fail("physics_dt", f"{v['physics_dt']} differs from the MJCF timestep", f"{dt:g} (option timestep)")
+    ratio = v["control_dt"] / dt
+    if round(ratio) < 1 or not _close(ratio, round(ratio)):
+        raise ctx.fail("control_dt", f"{v['control_dt']} is not a multiple of the MJCF timestep {dt:g}",
+                       f"k * {dt:g} for an integer k >= 1, e.g. {max(1, round(ratio)) * dt:g}")
 
 
 def _check_position_actuator(ctx: _Ctx, model: mujoco.MjModel, a: int, i: int, v: dict[str, Any]) -> None:
@@ -423,5 +448,5 @@ def compile_model(spec: RobotSpec) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(spec.scene_xml))
 
 
-__all__ = ["RobotSpecError", "load_robot", "list_robots", "robots_dir", "ROBOTS_DIR", "compile_model", "HOME_KEY", "SPEC_FILE",
-           "CONSTRAINTS"]
+__all__ = ["CONSTRAINTS", "HOME_KEY", "ROBOTS_DIR", "SPEC_FILE", "RobotSpecError", "compile_model", "list_robots",
+           "load_robot", "robots_dir"]
