@@ -1,0 +1,458 @@
+"""The explorer page: viser GUI + the live loop that steps the robots, streams the scene and renders the side view.
+
+One `ExplorerApp` is one shared session: every browser that connects sees and drives the same robots (GUI elements
+are created on the server object, not per client), and a browser that leaves changes nothing because no state
+lives in a client. Three threads touch the app:
+  * viser's callback pool: only writes requests (preference, command, flags) into the app/sim under locks;
+  * the loop thread: steps the sim, updates scene/plots, and is the only one that rebuilds sim or scene;
+  * the render thread (`RenderThread`): all OpenGL.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from apps.explorer import simplex
+from apps.explorer.frontplot import front_image
+from apps.explorer.recording import StateBuffer, write_video
+from apps.explorer.render import RenderThread, SideCamera
+from apps.explorer.runs import LoadedRun
+from apps.explorer.scene import SceneStream
+from apps.explorer.sim import MAX_LANES, LiveSim, Pacer
+
+LANE_SPACING = 0.8  # m between robots side by side
+PLOT_STEPS = 250  # control steps shown in the live plots (5 s at 50 Hz)
+FOOT_COLOURS = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4")
+OBJ_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
+
+
+@dataclass
+class AppConfig:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    lanes: int = 1
+    seed: int = 0
+    scene_hz: float = 30.0
+    render_hz: float = 10.0
+    plot_hz: float = 4.0
+    render_width: int = 640
+    render_height: int = 480
+    record_seconds: float = 10.0
+    record_fps: int = 30
+    record_dir: Path = Path("recordings")
+
+
+class ExplorerApp:
+    def __init__(self, runs: list[LoadedRun], config: AppConfig | None = None) -> None:
+        if not runs:
+            raise ValueError("runs: expected at least one loaded run")
+        self.runs, self.config = runs, config or AppConfig()
+        self.run_index = 0
+        self.paused = False
+        self.follow = True
+        self.selected_lane = 0
+        self.speed = 1.0
+        self._step_requests = 0
+        self._rebuild: tuple[int, int] | None = None
+        self._stop = threading.Event()
+        self._sync = threading.local()  # set while the server itself writes GUI values (no feedback loops)
+        self.status_message = ""
+        self.frame_version = 0  # increments whenever a new headless frame reaches the image panel
+        self.last_frame: np.ndarray | None = None
+        self.loop_error: str | None = None
+        self.buffer = StateBuffer(self.config.record_seconds, self.config.record_fps)
+        self.render_thread = RenderThread(self.config.render_width, self.config.render_height)
+        self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="legged-cmorl explorer",
+                                        verbose=False)
+        self.server.initial_camera.position = (1.6, -2.2, 1.0)
+        self.server.initial_camera.look_at = (0.0, -0.4 * (self.config.lanes - 1), 0.2)
+        self.sim = LiveSim(self.run.policy, self.config.lanes, self.config.seed)
+        self.scene = SceneStream(self.server, self.sim.model, self.sim.lanes, LANE_SPACING)
+        self.pacer = Pacer(self.sim.control_dt)
+        self._build_gui()
+        self._thread = threading.Thread(target=self._loop, name="explorer-loop", daemon=True)
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def run(self) -> LoadedRun:
+        return self.runs[self.run_index]
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.config.host}:{self.server.get_port()}"
+
+    def start(self) -> "ExplorerApp":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5.0)
+        self.render_thread.close()
+        self.server.stop()
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        sim = self.sim
+        n = sim.num_objectives
+        gui.configure_theme(control_width="large")
+        self.gui_status = gui.add_markdown("**Starting…**")
+
+        with gui.add_folder("Run"):
+            self.gui_run = gui.add_dropdown("Run", tuple(r.name for r in self.runs), initial_value=self.run.name,
+                                            disabled=len(self.runs) < 2)
+            self.gui_run_info = gui.add_markdown(self._run_info())
+            self.gui_run.on_update(self._on_run)
+
+        with gui.add_folder("Preference"):
+            self.gui_lane = gui.add_dropdown("Editing robot", tuple(f"robot {k + 1}" for k in range(MAX_LANES)),
+                                             initial_value="robot 1")
+            self.gui_lane.on_update(self._on_lane)
+            names = sim.objective_names
+            self.gui_tradeoff = gui.add_slider(f"Trade-off ({names[0]} → others)" if n > 2 else
+                                               f"Trade-off {names[0]} ↔ {names[1]}", min=0.0, max=1.0, step=0.01,
+                                               initial_value=simplex.trade_off(sim.preferences[0]))
+            self.gui_tradeoff.on_update(self._on_tradeoff)
+            self.gui_weights = []
+            if n > 2:
+                for i, name in enumerate(names):
+                    slider = gui.add_slider(f"w[{i}] {name}", min=0.0, max=1.0, step=0.01,
+                                            initial_value=float(sim.preferences[0][i]))
+                    slider.on_update(self._weight_callback(i))
+                    self.gui_weights.append(slider)
+            self.gui_w = gui.add_markdown(self._w_text())
+            presets = simplex.presets(n)
+            self.gui_presets = gui.add_button_group("Presets", tuple(presets))
+            self.gui_presets.on_click(lambda event: self._set_w(presets[event.target.value]))
+
+        with gui.add_folder("Command"):
+            ranges = sim.command_ranges
+            self.gui_vx = gui.add_slider("Forward velocity (m/s)", min=ranges["vx"][0], max=ranges["vx"][1],
+                                         step=0.05, initial_value=float(np.clip(0.5, *ranges["vx"])))
+            self.gui_vy = gui.add_slider("Lateral velocity (m/s)", min=ranges["vy"][0],
+                                         max=ranges["vy"][1] if sim.has_lateral else ranges["vy"][0] + 1e-3,
+                                         step=0.05, initial_value=0.0, visible=sim.has_lateral)
+            self.gui_yaw = gui.add_slider("Yaw rate (rad/s)", min=ranges["yaw"][0], max=ranges["yaw"][1], step=0.05,
+                                          initial_value=0.0)
+            self.gui_stand = gui.add_checkbox("Stand", initial_value=False)
+            for handle in (self.gui_vx, self.gui_vy, self.gui_yaw, self.gui_stand):
+                handle.on_update(self._on_command)
+            self._on_command(None)
+            self.gui_pause = gui.add_checkbox("Pause", initial_value=False)
+            self.gui_pause.on_update(lambda e: setattr(self, "paused", bool(self.gui_pause.value)))
+            self.gui_step = gui.add_button("Step (while paused)")
+            self.gui_step.on_click(lambda e: self._request_step())
+            self.gui_reset = gui.add_button("Reset robots")
+            self.gui_reset.on_click(lambda e: self.sim.reset("reset by the user"))
+            self.gui_speed = gui.add_slider("Playback speed (x real time)", min=0.1, max=3.0, step=0.1,
+                                            initial_value=1.0)
+            self.gui_speed.on_update(lambda e: setattr(self, "speed", float(self.gui_speed.value)))
+            self.gui_lanes = gui.add_slider("Robots side by side", min=1, max=MAX_LANES, step=1,
+                                            initial_value=sim.lanes)
+            self.gui_lanes.on_update(lambda e: self._request_rebuild(self.run_index, int(self.gui_lanes.value)))
+            self.gui_follow = gui.add_checkbox("Camera follows robots", initial_value=True)
+            self.gui_follow.on_update(lambda e: setattr(self, "follow", bool(self.gui_follow.value)))
+
+        with gui.add_folder("Side view (server render)"):
+            blank = np.zeros((self.config.render_height // 2, self.config.render_width // 2, 3), np.uint8)
+            self.gui_image = gui.add_image(blank, label="MuJoCo offscreen (EGL)", format="jpeg", jpeg_quality=80)
+
+        with gui.add_folder("Live"):
+            self.gui_constraints = gui.add_html(self._constraint_html())
+            self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(), title="Objectives per step (robot 1)",
+                                              aspect=2.0)
+            self.gui_contact_plot = gui.add_uplot(*self._contact_plot_data(), title="Foot contact vs gait "
+                                                  "reference (dashed)", aspect=2.0)
+
+        with gui.add_folder("CP front"):
+            self.gui_front_note = gui.add_markdown("")
+            self.gui_front_image = gui.add_image(np.zeros((34, 42, 3), np.uint8), format="png", visible=False)
+            self.gui_front_pick = gui.add_dropdown("Go to front point", ("—",), initial_value="—")
+            self.gui_front_pick.on_update(self._on_front_pick)
+            self._refresh_front(force=True)
+
+        with gui.add_folder("Record"):
+            self.gui_rec_seconds = gui.add_slider("Last N seconds", min=1.0, max=self.config.record_seconds,
+                                                  step=1.0, initial_value=min(5.0, self.config.record_seconds))
+            self.gui_rec_format = gui.add_dropdown("Format", ("mp4", "gif"), initial_value="mp4")
+            self.gui_rec_button = gui.add_button("Save recording")
+            self.gui_rec_button.on_click(lambda e: self.record_async(float(self.gui_rec_seconds.value),
+                                                                     str(self.gui_rec_format.value)))
+            self.gui_rec_status = gui.add_markdown(f"Saves to `{self.config.record_dir}/`.")
+
+    def _synced(self, fn) -> None:
+        """Run `fn` (which assigns GUI values) without its own on_update callbacks acting on them."""
+        self._sync.active = True
+        try:
+            fn()
+        finally:
+            self._sync.active = False
+
+    def _from_server(self, event) -> bool:
+        return getattr(self._sync, "active", False) or (event is not None and event.client is None)
+
+    # ---- preference
+    def _weight_callback(self, index: int):
+        def callback(event) -> None:
+            if self._from_server(event):
+                return
+            w = simplex.set_weight(self.sim.preferences[self.selected_lane], index, float(event.target.value))
+            self._set_w(w)
+        return callback
+
+    def _on_tradeoff(self, event) -> None:
+        if self._from_server(event):
+            return
+        self._set_w(simplex.from_trade_off(self.sim.preferences[self.selected_lane], float(self.gui_tradeoff.value)))
+
+    def _set_w(self, w: np.ndarray) -> None:
+        """The one place a preference changes: sim first, then every slider shows the resulting w."""
+        w = self.sim.set_preference(self.selected_lane, w)
+        self._show_w(w)
+
+    def _show_w(self, w: np.ndarray) -> None:
+        def assign() -> None:
+            self.gui_tradeoff.value = round(simplex.trade_off(w), 4)
+            for i, slider in enumerate(self.gui_weights):
+                slider.value = round(float(w[i]), 4)
+            self.gui_w.content = self._w_text()
+        self._synced(assign)
+        self._refresh_front()
+
+    def _on_lane(self, event) -> None:
+        lane = int(str(self.gui_lane.value).split()[-1]) - 1
+        self.selected_lane = min(lane, self.sim.lanes - 1)
+        self._show_w(self.sim.preferences[self.selected_lane])
+
+    def _w_text(self) -> str:
+        rows = [f"robot {k + 1}: w = {simplex.format_w(w)}" + (" ← editing" if k == self.selected_lane else "")
+                for k, w in enumerate(self.sim.preferences)]
+        names = ", ".join(self.sim.objective_names)
+        return f"Objectives: {names}  \n" + "  \n".join(rows)
+
+    # ---- commands and flags
+    def _on_command(self, event) -> None:
+        self.sim.set_command(vx=float(self.gui_vx.value), vy=float(self.gui_vy.value) if self.sim.has_lateral else 0.0,
+                             yaw=float(self.gui_yaw.value), stand=bool(self.gui_stand.value))
+
+    def _request_step(self) -> None:
+        self._step_requests += 1
+
+    def _request_rebuild(self, run_index: int, lanes: int) -> None:
+        self._rebuild = (run_index, lanes)
+
+    def _on_run(self, event) -> None:
+        names = [r.name for r in self.runs]
+        self._request_rebuild(names.index(str(self.gui_run.value)), self.sim.lanes)
+
+    def _run_info(self) -> str:
+        run = self.run
+        meta = run.policy.meta
+        return (f"**{run.name}** — task `{run.task}`, {meta.get('algo')} iteration {meta.get('iteration')}  \n"
+                f"`{run.path}`")
+
+    # ---- front
+    def _refresh_front(self, force: bool = False) -> None:
+        front = self.run.front
+        if front is None:
+            if force:
+                self.gui_front_note.content = f"No CP front for this run: {self.run.front_note}."
+                self.gui_front_image.visible = False
+                self._synced(lambda: setattr(self.gui_front_pick, "options", ("—",)))
+            return
+        current = front.nearest(self.sim.preferences[self.selected_lane])
+        live = None
+        if len(self.sim.history) > 10:
+            live = np.mean([r.objectives[self.selected_lane] for r in list(self.sim.history)], axis=0)
+        self.gui_front_image.image = front_image(front, current, live=live)
+        self.gui_front_image.visible = True
+        if force:
+            hv = front.metrics.get("hypervolume")
+            self.gui_front_note.content = (f"{len(front.points)} evaluated preferences, "
+                                           f"{sum(p.on_front for p in front.points)} on the CP front"
+                                           + (f", hypervolume {hv:.4g}" if isinstance(hv, (int, float)) else ""))
+            options = ("—",) + tuple(self._front_label(k) for k in range(len(front.points)))
+            self._synced(lambda: setattr(self.gui_front_pick, "options", options))
+
+    def _front_label(self, k: int) -> str:
+        p = self.run.front.points[k]  # type: ignore[union-attr]
+        tag = "front" if p.on_front else ("feasible" if p.feasible else "infeasible")
+        return f"{k}: w={simplex.format_w(p.preference)} J={simplex.format_w(p.objectives)} {tag}"
+
+    def _on_front_pick(self, event) -> None:
+        if self._from_server(event) or self.run.front is None or self.gui_front_pick.value == "—":
+            return
+        k = int(str(self.gui_front_pick.value).split(":")[0])
+        self._set_w(self.run.front.points[k].preference)
+
+    # ---- live plots
+    def _objective_plot_data(self):
+        history = list(self.sim.history)[-PLOT_STEPS:]
+        lane = min(self.selected_lane, self.sim.lanes - 1)
+        t = np.array([r.sim_time for r in history] or [0.0])
+        series = [{"label": "t (s)"}]
+        data = [t]
+        for i, name in enumerate(self.sim.objective_names):
+            data.append(np.array([r.objectives[lane, i] for r in history] or [0.0]))
+            series.append({"label": name, "stroke": OBJ_COLOURS[i % len(OBJ_COLOURS)], "width": 1.5})
+        return tuple(data), tuple(series)
+
+    def _contact_plot_data(self):
+        history = list(self.sim.history)[-PLOT_STEPS // 2:]
+        lane = min(self.selected_lane, self.sim.lanes - 1)
+        t = np.array([r.sim_time for r in history] or [0.0])
+        feet = self.sim.env.robot.foot_geoms
+        series = [{"label": "t (s)"}]
+        data = [t]
+        for f, name in enumerate(feet):
+            colour = FOOT_COLOURS[f % len(FOOT_COLOURS)]
+            data.append(np.array([f + 0.7 * r.contacts[lane, f] for r in history] or [float(f)]))
+            series.append({"label": name, "stroke": colour, "width": 2})
+            data.append(np.array([f + 0.1 + 0.7 * r.stance_reference[lane, f] for r in history] or [float(f)]))
+            series.append({"label": f"{name} ref", "stroke": colour, "width": 1, "dash": (4, 4)})
+        return tuple(data), tuple(series)
+
+    def _constraint_html(self) -> str:
+        means = self.sim.constraint_means()
+        rows = []
+        for k in range(self.sim.lanes):
+            cells = []
+            for m, name in enumerate(self.sim.constraint_names):
+                bad = means[k, m] > self.sim.thresholds[m]
+                colour = "#d62728" if bad else "#2ca02c"
+                cells.append(f"<td style='color:{colour};padding:0 6px'>{means[k, m]:.3f} / "
+                             f"{self.sim.thresholds[m]:.3f}{' ✗' if bad else ''}</td>")
+            rows.append(f"<tr><td>robot {k + 1}</td>{''.join(cells)}</tr>")
+        head = "".join(f"<th style='padding:0 6px'>{n}</th>" for n in self.sim.constraint_names)
+        return ("<div style='font-size:0.8em'>Constraint cost, mean of last 2 s / threshold (red: violated)"
+                f"<table><tr><th></th>{head}</tr>{''.join(rows)}</table></div>")
+
+    def _status_text(self) -> str:
+        sim = self.sim
+        state = "paused" if self.paused else f"running at {self.speed:.1f}x"
+        text = f"**{state}** — t = {sim.sim_time:.1f} s, {sim.lanes} robot(s), resets: {sim.resets}"
+        if self.loop_error:
+            text += f"  \n⚠ {self.loop_error}"
+        if sim.events:
+            text += "  \n" + "  \n".join(f"• {e}" for e in list(sim.events)[-3:])
+        if self.status_message:
+            text += f"  \n{self.status_message}"
+        return text
+
+    def _update_plots(self) -> None:
+        data, _ = self._objective_plot_data()
+        self.gui_obj_plot.data = data
+        data, _ = self._contact_plot_data()
+        self.gui_contact_plot.data = data
+        self.gui_constraints.content = self._constraint_html()
+        self.gui_status.content = self._status_text()
+        self.gui_w.content = self._w_text()
+
+    # ------------------------------------------------------------------ recording
+    def record(self, seconds: float, fmt: str = "mp4", path: Path | None = None) -> Path:
+        """Render the last `seconds` of simulated time headlessly and write them as MP4 or GIF (blocking)."""
+        states = self.buffer.last(seconds)
+        if not states:
+            raise ValueError("recording: nothing simulated yet")
+        frames = self.render_thread.render_many(self.sim.model, states, self.scene.lane_offsets[:len(states[0])],
+                                                SideCamera()).result()
+        if path is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            path = Path(self.config.record_dir) / f"explorer-{self.run.name}-{stamp}.{fmt}"
+        return write_video(path, frames, self.buffer.fps)
+
+    def record_async(self, seconds: float, fmt: str) -> None:
+        def job() -> None:
+            self.gui_rec_status.content = f"Rendering {seconds:.0f} s…"
+            try:
+                path = self.record(seconds, fmt)
+                self.gui_rec_status.content = f"Saved `{path}`"
+            except Exception as exc:  # reported on the page; the session goes on
+                self.gui_rec_status.content = f"Recording failed: {exc}"
+        threading.Thread(target=job, name="explorer-record", daemon=True).start()
+
+    # ------------------------------------------------------------------ loop
+    def _rebuild_now(self, run_index: int, lanes: int) -> None:
+        run_changed = run_index != self.run_index
+        old_prefs = self.sim.preferences
+        self.run_index = run_index
+        self.sim = LiveSim(self.run.policy, lanes, self.config.seed)
+        if not run_changed:
+            k = min(len(old_prefs), lanes)
+            self.sim.preferences[:k] = old_prefs[:k]
+        self.sim.set_command(vx=float(self.gui_vx.value), yaw=float(self.gui_yaw.value),
+                             vy=float(self.gui_vy.value) if self.sim.has_lateral else 0.0,
+                             stand=bool(self.gui_stand.value))
+        self.scene.remove()
+        self.scene = SceneStream(self.server, self.sim.model, lanes, LANE_SPACING)
+        self.pacer = Pacer(self.sim.control_dt)
+        self.buffer.clear()
+        self.selected_lane = min(self.selected_lane, lanes - 1)
+        self._synced(lambda: setattr(self.gui_lane, "value", f"robot {self.selected_lane + 1}"))
+        self.gui_run_info.content = self._run_info()
+        self._show_w(self.sim.preferences[self.selected_lane])
+        self._refresh_front(force=True)
+
+    def _follow_point(self, datas) -> np.ndarray:
+        return np.mean([d.xpos[1][:2] + self.scene.lane_offsets[k][:2] for k, d in enumerate(datas)], axis=0)
+
+    def _loop(self) -> None:
+        cfg = self.config
+        last_scene = last_plot = last_render = 0.0
+        pending_render = None
+        while not self._stop.is_set():
+            try:
+                if self._rebuild is not None:
+                    request, self._rebuild = self._rebuild, None
+                    self._rebuild_now(*request)
+                    pending_render = None
+                self.pacer.speed = self.speed
+                due = self.pacer.due()
+                if self.paused:
+                    due = 0
+                    if self._step_requests > 0:
+                        self._step_requests -= 1
+                        due = 1
+                for _ in range(due):
+                    self.sim.step()
+                    self.buffer.offer(self.sim.sim_time, self.sim.qpos())
+                now = time.perf_counter()
+                if now - last_scene >= 1.0 / cfg.scene_hz:
+                    datas = self.sim.kinematics()
+                    self.scene.update(datas, self._follow_point(datas) if self.follow else np.zeros(2))
+                    last_scene = now
+                if pending_render is not None and pending_render.done():
+                    self.last_frame = pending_render.result()
+                    self.gui_image.image = self.last_frame
+                    self.frame_version += 1
+                    pending_render = None
+                if pending_render is None and now - last_render >= 1.0 / cfg.render_hz:
+                    pending_render = self.render_thread.render(self.sim.model, self.sim.qpos(),
+                                                               self.scene.lane_offsets, SideCamera())
+                    last_render = now
+                if now - last_plot >= 1.0 / cfg.plot_hz:
+                    self._update_plots()
+                    if self.run.front is not None and int(now * cfg.plot_hz) % 8 == 0:
+                        self._refresh_front()
+                    last_plot = now
+                self.loop_error = None if self.loop_error and self.loop_error.startswith("recovered") else \
+                    self.loop_error
+            except Exception as exc:  # the session must survive anything one step throws
+                self.loop_error = f"loop error ({type(exc).__name__}: {exc}); robots reset"
+                traceback.print_exc()
+                pending_render = None
+                try:
+                    self.sim.reset(self.loop_error)
+                except Exception:
+                    traceback.print_exc()
+                time.sleep(0.2)
+            time.sleep(min(self.pacer.wait(), 0.01) if not self.paused else 0.02)
