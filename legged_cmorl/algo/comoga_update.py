@@ -1,0 +1,327 @@
+"""One CoMOGA iteration on a collected rollout: critics, advantages, per-group steps, distillation (COMOGA.md).
+
+The step for each preference group is `legged_cmorl.algo.comoga.aggregate`; this module prepares what it consumes
+(policy-gradient vectors of every objective and constraint, constraint margins, a Fisher-vector product on the group's
+states at w_p) and turns its steps into one universal policy by KL distillation.
+
+Choices the paper leaves open, made here **[ours]**:
+- J_C of a group is estimated as the mean per-step cost of its rollout divided by (1 - gamma) (the discounted value
+  of the batch's state distribution). The start-state value of the cost critic was the alternative; with 24-step
+  rollouts almost no sample is a start state and the critic lags the policy, so the batch mean is both less biased
+  and available from the first iteration. Thresholds are per step, so the margin is (mean_cost - d) / (1 - gamma).
+- b_k = E[A_Ck grad log pi] / (1 - gamma) (policy-gradient theorem under the batch's state distribution), so the
+  linearised constraint J_C + b^T dtheta <= d is in consistent units. Cost advantages are centred, never scaled: a
+  scaled b_k would change the constraint's first-order prediction.
+- Objective advantages are standardised per objective and per group (a shared std would break scale invariance).
+- The Fisher-vector product (`legged_cmorl.algo.fisher`, closed form for the Gaussian actor) runs on a random
+  `fisher_fraction` of the group's states (TRPO-style subsampling); gradients use every state.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from legged_cmorl.algo.fisher import make_fisher_vp
+from legged_cmorl.algo.gae import gae
+from legged_cmorl.algo.modules import MultiHeadCritic, UniversalActor
+from legged_cmorl.algo.storage import Rollout, bootstrap_values
+from legged_cmorl.runner.config import ComogaConfig
+
+AggregateFn = Callable[..., Any]
+
+
+def _default_aggregate() -> AggregateFn:
+    from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
+
+    return aggregate
+
+
+@dataclass
+class GroupData:
+    """Flattened samples of one preference group: the data its step is computed on."""
+
+    preference: torch.Tensor  # [N]
+    obs: torch.Tensor  # [S, obs_dim] raw
+    obs_n: torch.Tensor  # [S, obs_dim] normalised
+    actions: torch.Tensor  # [S, action_dim]
+    obj_adv: torch.Tensor  # [S, N]
+    cost_adv: torch.Tensor  # [S, M]
+    mean_costs: torch.Tensor  # [M] per step
+    mean_objectives: torch.Tensor  # [N] per step
+
+
+@dataclass
+class UpdateTimings:
+    critic: float = 0.0
+    gradients: float = 0.0
+    fisher_cg: float = 0.0
+    qp: float = 0.0
+    distillation: float = 0.0
+    other: float = 0.0
+
+
+@dataclass
+class UpdateResult:
+    metrics: dict[str, float] = field(default_factory=dict)
+    timings: UpdateTimings = field(default_factory=UpdateTimings)
+
+
+def flat_params(module: nn.Module) -> list[nn.Parameter]:
+    return [p for p in module.parameters() if p.requires_grad]
+
+
+def group_slices(num_envs: int, num_groups: int) -> list[slice]:
+    """Contiguous env blocks, as equal as possible: env i always belongs to the same group across iterations."""
+    bounds = np.linspace(0, num_envs, num_groups + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def gaussian_kl(mean_p: torch.Tensor, log_std_p: torch.Tensor, mean_q: torch.Tensor,
+                log_std_q: torch.Tensor) -> torch.Tensor:
+    """KL(p || q) per sample for diagonal Gaussians, summed over action dims."""
+    var_p, var_q = (2 * log_std_p).exp(), (2 * log_std_q).exp()
+    return (log_std_q - log_std_p + (var_p + (mean_p - mean_q).square()) / (2 * var_q) - 0.5).sum(-1)
+
+
+class ComogaUpdater:
+    """Owns the optimisers; `update(rollout, preferences, slices)` runs one iteration in place."""
+
+    def __init__(self, actor: UniversalActor, reward_critic: MultiHeadCritic, cost_critic: MultiHeadCritic,
+                 config: ComogaConfig, thresholds: np.ndarray, generator: torch.Generator,
+                 aggregate_fn: AggregateFn | None = None) -> None:
+        self.actor, self.reward_critic, self.cost_critic = actor, reward_critic, cost_critic
+        self.config = config
+        self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
+        self.generator = generator
+        self.aggregate_fn = aggregate_fn
+        self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
+        self.critic_optimizer = torch.optim.Adam(
+            list(reward_critic.parameters()) + list(cost_critic.parameters()), lr=config.critic_lr)
+
+    # ---------------------------------------------------------------- state
+    def state_dict(self) -> dict[str, Any]:
+        return {"actor_optimizer": self.actor_optimizer.state_dict(),
+                "critic_optimizer": self.critic_optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+
+    # ---------------------------------------------------------------- pieces
+    @torch.no_grad()
+    def advantages(self, rollout: Rollout) -> dict[str, torch.Tensor]:
+        """GAE per objective head and per constraint head (time-outs bootstrapped from the final observation)."""
+        c = self.config
+        normalize = self.actor.normalize
+        v_r, nv_r = bootstrap_values(self.reward_critic, normalize, rollout)
+        v_c, nv_c = bootstrap_values(self.cost_critic, normalize, rollout)
+        adv_r, ret_r = gae(rollout.objectives, v_r, nv_r, rollout.terminated, rollout.truncated, c.gamma, c.lam)
+        adv_c, ret_c = gae(rollout.costs, v_c, nv_c, rollout.terminated, rollout.truncated, c.gamma, c.lam)
+        return {"adv_r": adv_r, "ret_r": ret_r, "adv_c": adv_c, "ret_c": ret_c, "v_r": v_r, "v_c": v_c}
+
+    def group_data(self, rollout: Rollout, adv: dict[str, torch.Tensor], part: slice,
+                   preference: torch.Tensor) -> GroupData:
+        steps = rollout.num_steps
+        with torch.no_grad():
+            obs = rollout.obs[:steps, part].reshape(-1, rollout.obs.shape[-1])
+            obs_n = self.actor.normalize(obs)
+        obj_adv = adv["adv_r"][:, part].reshape(-1, adv["adv_r"].shape[-1])
+        obj_adv = (obj_adv - obj_adv.mean(0)) / (obj_adv.std(0) + 1e-8)
+        cost_adv = adv["adv_c"][:, part].reshape(-1, adv["adv_c"].shape[-1])
+        cost_adv = cost_adv - cost_adv.mean(0)
+        return GroupData(
+            preference=preference, obs=obs, obs_n=obs_n,
+            actions=rollout.actions[:, part].reshape(-1, rollout.actions.shape[-1]),
+            obj_adv=obj_adv, cost_adv=cost_adv,
+            mean_costs=rollout.costs[:, part].reshape(-1, rollout.costs.shape[-1]).mean(0),
+            mean_objectives=rollout.objectives[:, part].reshape(-1, rollout.objectives.shape[-1]).mean(0),
+        )
+
+    def policy_gradients(self, group: GroupData) -> tuple[torch.Tensor, torch.Tensor]:
+        """g [N, D] = grad E[A_i log pi] and b [M, D] = grad E[A_Ck log pi] / (1 - gamma), at theta_old."""
+        params = flat_params(self.actor)
+        w = group.preference.expand(group.obs_n.shape[0], -1)
+        with torch.enable_grad():
+            mean = self.actor.mean_from_normalized(group.obs_n, w)
+            dist = torch.distributions.Normal(mean, self.actor.log_std.exp().expand_as(mean))
+            log_prob = dist.log_prob(group.actions).sum(-1)
+            weights = torch.cat([group.obj_adv, group.cost_adv / (1.0 - self.config.gamma)], dim=1)
+            grads = torch.autograd.grad(log_prob, params, grad_outputs=(weights / log_prob.shape[0]).T.contiguous(),
+                                        is_grads_batched=True)
+        flat = torch.cat([g.reshape(g.shape[0], -1) for g in grads], dim=1)
+        n = group.obj_adv.shape[1]
+        return flat[:n], flat[n:]
+
+    def fisher_states(self, group: GroupData) -> torch.Tensor:
+        """Raw observations for the Fisher (the FVP's actor normalises them itself)."""
+        count = group.obs.shape[0]
+        keep = max(1, int(round(self.config.fisher_fraction * count)))
+        if keep >= count:
+            return group.obs
+        idx = torch.randperm(count, generator=self.generator)[:keep]
+        return group.obs[idx]
+
+    @torch.no_grad()
+    def target(self, group: GroupData, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log-std of pi_{theta + step}(. | s, w_p) on the group's states."""
+        params = dict(self.actor.named_parameters())
+        names = [n for n, p in params.items() if p.requires_grad]
+        new, start = {}, 0
+        for name in names:
+            p = params[name]
+            new[name] = p + step[start:start + p.numel()].view_as(p)
+            start += p.numel()
+        w = group.preference.expand(group.obs_n.shape[0], -1)
+        mean_params = {k[len("mean_net."):]: v for k, v in new.items() if k.startswith("mean_net.")}
+        mean = torch.func.functional_call(self.actor.mean_net, mean_params, (torch.cat([group.obs_n, w], -1),))
+        return mean, new["log_std"].expand_as(mean).clone()
+
+    def fit_critics(self, rollout: Rollout, adv: dict[str, torch.Tensor]) -> dict[str, float]:
+        """MSE to GAE returns; each head's error divided by its return variance so no objective's scale dominates."""
+        c = self.config
+        steps, envs = rollout.num_steps, rollout.num_envs
+        with torch.no_grad():
+            obs_n = self.actor.normalize(rollout.obs[:steps].reshape(steps * envs, -1))
+        w = rollout.preferences.repeat(steps, 1)
+        ret_r = adv["ret_r"].reshape(steps * envs, -1)
+        ret_c = adv["ret_c"].reshape(steps * envs, -1)
+        inv_r = 1.0 / ret_r.var(0).clamp_min(1e-3)
+        inv_c = 1.0 / ret_c.var(0).clamp_min(1e-3)
+        total = steps * envs
+        losses = []
+        for _ in range(c.critic_epochs):
+            perm = torch.randperm(total, generator=self.generator)
+            for idx in perm.chunk(c.critic_minibatches):
+                err_r = (self.reward_critic(obs_n[idx], w[idx]) - ret_r[idx]).square().mean(0)
+                err_c = (self.cost_critic(obs_n[idx], w[idx]) - ret_c[idx]).square().mean(0)
+                loss = (err_r * inv_r).sum() + (err_c * inv_c).sum()
+                self.critic_optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(list(self.reward_critic.parameters()) + list(self.cost_critic.parameters()),
+                                         c.max_grad_norm)
+                self.critic_optimizer.step()
+                losses.append(float(loss.detach()))
+        with torch.no_grad():
+            ev_r = 1 - (self.reward_critic(obs_n, w) - ret_r).var(0) / ret_r.var(0).clamp_min(1e-8)
+        out = {"critic_loss": float(np.mean(losses)) if losses else float("nan")}
+        for i, value in enumerate(ev_r.tolist()):
+            out[f"critic_explained_variance/{i}"] = value
+        return out
+
+    def distill(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, float]:
+        """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam, starting from theta_old."""
+        c = self.config
+        obs_n = torch.cat([g.obs_n for g in groups])
+        w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
+        t_mean = torch.cat([t[0] for t in targets])
+        t_log_std = torch.cat([t[1] for t in targets])
+        total = obs_n.shape[0]
+
+        def kl_to_targets(idx: torch.Tensor | slice) -> torch.Tensor:
+            mean = self.actor.mean_from_normalized(obs_n[idx], w[idx])
+            return gaussian_kl(t_mean[idx], t_log_std[idx], mean, self.actor.log_std.expand_as(mean)).mean()
+
+        with torch.no_grad():
+            kl_before = float(kl_to_targets(slice(None)))
+            old_mean = self.actor.mean_from_normalized(obs_n, w)
+            old_log_std = self.actor.log_std.detach().clone()
+        params = flat_params(self.actor)
+        for _ in range(c.distill_epochs):
+            perm = torch.randperm(total, generator=self.generator)
+            for idx in perm.chunk(c.distill_minibatches):
+                loss = kl_to_targets(idx)
+                self.actor_optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(params, c.max_grad_norm)
+                self.actor_optimizer.step()
+                with torch.no_grad():
+                    self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
+        with torch.no_grad():
+            kl_after = float(kl_to_targets(slice(None)))
+            mean = self.actor.mean_from_normalized(obs_n, w)
+            kl_old_new = float(gaussian_kl(old_mean, old_log_std.expand_as(mean), mean,
+                                           self.actor.log_std.expand_as(mean)).mean())
+        return {"distill_kl_before": kl_before, "distill_kl_after": kl_after, "kl_old_new": kl_old_new,
+                "policy_std": float(self.actor.log_std.detach().exp().mean())}
+
+    # ---------------------------------------------------------------- the iteration
+    def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
+        c = self.config
+        aggregate = self.aggregate_fn or _default_aggregate()
+        result = UpdateResult()
+        tm = result.timings
+        t0 = time.perf_counter()
+        adv = self.advantages(rollout)
+        groups = [self.group_data(rollout, adv, part, preferences[p]) for p, part in enumerate(slices)]
+        tm.other += time.perf_counter() - t0
+
+        targets, modes = [], {"normal": 0, "recovery": 0, "infeasible": 0}
+        diag_rows: list[dict[str, float]] = []
+        for group in groups:
+            t0 = time.perf_counter()
+            g, b = self.policy_gradients(group)
+            tm.gradients += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            fvp = make_fisher_vp(self.actor, self.fisher_states(group), group.preference)
+            margins = (group.mean_costs - self.thresholds) / (1.0 - c.gamma)
+            res = aggregate(g, b, margins, group.preference, fvp, max_kl=c.max_kl, cg_iters=c.cg_iters,
+                            damping=c.damping)
+            elapsed = time.perf_counter() - t0
+            row = _diagnostics(res)
+            qp_time = float(getattr(res, "qp_solve_time", 0.0))
+            tm.qp += qp_time
+            tm.fisher_cg += max(0.0, elapsed - qp_time)
+            step = res.step.detach().to(torch.float32)
+            if not torch.all(torch.isfinite(step)):
+                step = torch.zeros_like(step)
+                row["nonfinite_step"] = 1.0
+            row["step_norm"] = float(step.norm())
+            modes[str(res.mode)] = modes.get(str(res.mode), 0) + 1
+            if bool(getattr(res, "infeasible", False)):
+                modes["infeasible"] += 1
+            diag_rows.append(row)
+            t0 = time.perf_counter()
+            targets.append(self.target(group, step))
+            tm.other += time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        result.metrics.update(self.distill(groups, targets))
+        tm.distillation += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        result.metrics.update(self.fit_critics(rollout, adv))
+        tm.critic += time.perf_counter() - t0
+
+        m = result.metrics
+        for mode, count in modes.items():
+            m[f"modes/{mode}"] = float(count)
+        keys = sorted({k for row in diag_rows for k in row})
+        for key in keys:
+            vals = [row[key] for row in diag_rows if key in row]
+            m[f"step/{key}"] = float(np.mean(vals))
+            if key.startswith(("cg_residual", "qp_solve_time", "kl_quadratic")):
+                m[f"step/{key}_max"] = float(np.max(vals))
+        m["trust_region"] = c.max_kl
+        return result
+
+
+def _diagnostics(res: Any) -> dict[str, float]:
+    """Scalars of an `AggregateResult` for the iteration log (averaged over groups by the caller)."""
+    out: dict[str, float] = {}
+    if hasattr(res, "log_dict"):
+        out.update({k.split("/", 1)[-1]: float(v) for k, v in res.log_dict(prefix="").items()})
+    for name in ("qp_iterations", "cg_iterations"):
+        if hasattr(res, name):
+            out[name] = float(getattr(res, name))
+    if hasattr(res, "qp_status"):
+        out[f"qp_status/{res.qp_status}"] = 1.0
+    if hasattr(res, "fallback") and res.fallback != "none":
+        out[f"fallback/{res.fallback}"] = 1.0
+    if hasattr(res, "predicted_objective_change"):
+        out["min_predicted_objective_change"] = float(np.min(res.predicted_objective_change))
+    return out

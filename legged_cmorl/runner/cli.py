@@ -1,0 +1,66 @@
+"""`legged-cmorl train`: start a run in a run folder, or continue one exactly with --resume."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from legged_cmorl.checkpoint import CheckpointError
+from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
+    parser.add_argument("--algo", default=None, help="training algorithm (comoga)")
+    parser.add_argument("--iterations", type=int, default=None, help="total training iterations (also on --resume)")
+    parser.add_argument("--num-envs", type=int, default=None, help="parallel environments")
+    parser.add_argument("--seed", type=int, default=None, help="random seed")
+    parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")
+    parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
+    parser.add_argument("--force", action="store_true", help="replace a run already in --run-dir")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="config override, e.g. --set comoga.max_kl=0.02 (repeatable)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_config(args: argparse.Namespace) -> TrainConfig:
+    config = TrainConfig()
+    flat = []
+    for key, value in (("task", args.task), ("algo", args.algo), ("iterations", args.iterations),
+                       ("num_envs", args.num_envs), ("seed", args.seed)):
+        if value is not None:
+            flat.append(f"run.{key}={value}")
+    return apply_overrides(config, flat + list(args.overrides))
+
+
+def main(args: argparse.Namespace) -> int:
+    from legged_cmorl.runner.session import RunDirError, Session
+
+    try:
+        if args.resume is not None:
+            fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
+                     "--run-dir": args.run_dir}
+            given = [name for name, value in fixed.items() if value is not None]
+            if args.overrides or args.force:
+                given += ["--set"] * bool(args.overrides) + ["--force"] * bool(args.force)
+            if given:
+                raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
+                                  f"changed (only --iterations may raise the total)")
+            session = Session.resume(args.resume, iterations=args.iterations)
+            note = "" if session.exact_resume else " (the env has no state_dict: fresh episodes, not bit-exact)"
+            print(f"resuming {session.run_dir} at iteration {session.resumed_from}{note}", file=sys.stderr)
+        else:
+            config = build_config(args)
+            session = Session.new(config, args.run_dir, force=args.force)
+            print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
+    except (ConfigError, CheckpointError, RunDirError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    reached = session.run(progress=not args.no_progress)
+    where = session.run_dir / "checkpoints" / "latest.pt"
+    if session.interrupted:
+        print(f"stopped at iteration {reached}; checkpoint {where}; continue with "
+              f"legged-cmorl train --resume {session.run_dir}", file=sys.stderr)
+        return 130
+    print(f"done: {reached} iterations; checkpoint {where}", file=sys.stderr)
+    return 0

@@ -1,0 +1,237 @@
+"""Training configuration: plain dataclasses, saved as RUN_DIR/config.json and overridable with `--set key=value`.
+
+Flat sections (no inheritance) so that a dotted key such as ``comoga.max_kl`` names exactly one field, and
+``config.json`` reads as the complete record of what a run did.
+"""
+
+from __future__ import annotations
+
+import json
+import typing
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from typing import Any
+
+from legged_cmorl.algo.modules import NetworkConfig
+
+
+@dataclass
+class RunConfig:
+    """What to train and for how long."""
+
+    task: str = "quadruped"
+    algo: str = "comoga"
+    num_envs: int = 512
+    seed: int = 0
+    iterations: int = 800
+    steps_per_env: int = 24
+    save_interval: int = 50
+    torch_threads: int = 2
+    # env overrides passed to `legged_cmorl.envs.make(task, **env_overrides)`
+    env_overrides: dict = field(default_factory=dict)
+
+
+@dataclass
+class ComogaConfig:
+    """CoMOGA step and universal-policy fitting (COMOGA.md). Defaults sized for 512 envs on two CPU cores."""
+
+    gamma: float = 0.99
+    lam: float = 0.95
+    # preference groups per update, and how their preferences are drawn: "dirichlet" (paper's best) or "hybrid"
+    # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3)
+    num_groups: int = 8
+    preference_sampling: str = "dirichlet"
+    dirichlet_alpha: float = 1.0
+    # local region 1/2 dtheta^T H dtheta <= max_kl
+    max_kl: float = 0.01
+    cg_iters: int = 10
+    damping: float = 0.05
+    # fraction of each group's states used for Fisher-vector products (TRPO-style subsampling; gradients use all)
+    fisher_fraction: float = 0.25
+    # distillation of the P targets into the universal policy: Adam from theta_old
+    distill_epochs: int = 5
+    distill_minibatches: int = 4
+    distill_lr: float = 1e-3
+    # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
+    critic_epochs: int = 5
+    critic_minibatches: int = 4
+    critic_lr: float = 1e-3
+    max_grad_norm: float = 1.0
+    # floor of the policy std after distillation (keeps exploration from collapsing to zero)
+    min_std: float = 0.05
+
+
+@dataclass
+class TrainConfig:
+    run: RunConfig = field(default_factory=RunConfig)
+    comoga: ComogaConfig = field(default_factory=ComogaConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        """Rebuild from config.json; unknown sections or keys raise ConfigError listing the valid ones."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"config: expected a JSON object, got {type(data).__name__}")
+        config = cls()
+        for section, values in data.items():
+            target = _section(config, section)
+            if not isinstance(values, dict):
+                raise ConfigError(f"config section {section!r}: expected an object, got {type(values).__name__}")
+            for key, value in values.items():
+                _set_field(target, section, key, value)
+        validate(config)
+        return config
+
+    def flat_keys(self) -> list[str]:
+        return [f"{f.name}.{g.name}" for f in fields(self) for g in fields(getattr(self, f.name))]
+
+
+class ConfigError(ValueError):
+    """A bad configuration value or key; the message names it and what was expected."""
+
+
+def _section(config: TrainConfig, name: str) -> Any:
+    names = [f.name for f in fields(config)]
+    if name not in names:
+        raise ConfigError(f"unknown config section {name!r}; valid keys: {', '.join(config.flat_keys())}")
+    return getattr(config, name)
+
+
+def _field_type(obj: Any, key: str) -> Any:
+    hints = typing.get_type_hints(type(obj))
+    return hints[key]
+
+
+def _coerce(value: Any, kind: Any, name: str) -> Any:
+    origin = typing.get_origin(kind)
+    try:
+        if kind is bool:
+            if isinstance(value, str):
+                if value.lower() in ("1", "true", "yes", "on"):
+                    return True
+                if value.lower() in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            if isinstance(value, (bool, int)):
+                return bool(value)
+            raise ValueError(value)
+        if kind is int:
+            if isinstance(value, bool):
+                raise ValueError(value)
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return int(value)
+        if kind is float:
+            if isinstance(value, bool):
+                raise ValueError(value)
+            return float(value)
+        if kind is str:
+            if not isinstance(value, str):
+                raise ValueError(value)
+            return value
+        if kind is dict or origin is dict:
+            if isinstance(value, str):
+                value = json.loads(value)
+            if not isinstance(value, dict):
+                raise ValueError(value)
+            return value
+        if kind is list or origin is list:
+            if isinstance(value, str):
+                value = json.loads(value)
+            if not isinstance(value, list):
+                raise ValueError(value)
+            (item,) = typing.get_args(kind) or (Any,)
+            return [_coerce(v, item, name) if item is not Any else v for v in value]
+    except (ValueError, TypeError, json.JSONDecodeError):
+        pass
+    else:
+        return value
+    raise ConfigError(f"{name}: expected {getattr(kind, '__name__', str(kind))}, got {value!r}")
+
+
+def _set_field(obj: Any, section: str, key: str, value: Any) -> None:
+    names = [f.name for f in fields(obj)]
+    if key not in names:
+        valid = ", ".join(f"{section}.{n}" for n in names)
+        raise ConfigError(f"unknown config key '{section}.{key}'; valid keys in {section}: {valid}")
+    setattr(obj, key, _coerce(value, _field_type(obj, key), f"{section}.{key}"))
+
+
+def apply_overrides(config: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """Apply `section.key=value` strings (values parsed as JSON where they are lists/dicts)."""
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. comoga.max_kl=0.02")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if "." not in key:
+            # a bare field name is accepted when it is unique across sections
+            owners = [f.name for f in fields(config) if key in [g.name for g in fields(getattr(config, f.name))]]
+            if len(owners) != 1:
+                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(config.flat_keys())}")
+            key = f"{owners[0]}.{key}"
+        section, name = key.split(".", 1)
+        if name.startswith("env_overrides.") and section == "run":
+            config.run.env_overrides[name.split(".", 1)[1]] = _parse_scalar(value)
+            continue
+        _set_field(_section(config, section), section, name, value)
+    validate(config)
+    return config
+
+
+def _parse_scalar(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError:
+        return value
+
+
+def validate(config: TrainConfig) -> None:
+    """Range checks that would otherwise fail deep inside training."""
+    run, c = config.run, config.comoga
+    checks = [
+        (run.num_envs >= 1, "run.num_envs", "an integer >= 1", run.num_envs),
+        (run.iterations >= 0, "run.iterations", "an integer >= 0", run.iterations),
+        (run.steps_per_env >= 1, "run.steps_per_env", "an integer >= 1", run.steps_per_env),
+        (run.save_interval >= 1, "run.save_interval", "an integer >= 1", run.save_interval),
+        (run.torch_threads >= 1, "run.torch_threads", "an integer >= 1", run.torch_threads),
+        (run.algo in ("comoga",), "run.algo", "'comoga' (baselines are not built yet)", run.algo),
+        (0.0 < c.gamma < 1.0, "comoga.gamma", "a number in (0, 1)", c.gamma),
+        (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
+        (1 <= c.num_groups <= run.num_envs, "comoga.num_groups", f"an integer in [1, run.num_envs={run.num_envs}]",
+         c.num_groups),
+        (c.preference_sampling in ("dirichlet", "hybrid"), "comoga.preference_sampling", "'dirichlet' or 'hybrid'",
+         c.preference_sampling),
+        (c.dirichlet_alpha > 0, "comoga.dirichlet_alpha", "a number > 0", c.dirichlet_alpha),
+        (c.max_kl > 0, "comoga.max_kl", "a number > 0", c.max_kl),
+        (c.cg_iters >= 1, "comoga.cg_iters", "an integer >= 1", c.cg_iters),
+        (c.damping >= 0, "comoga.damping", "a number >= 0", c.damping),
+        (0.0 < c.fisher_fraction <= 1.0, "comoga.fisher_fraction", "a number in (0, 1]", c.fisher_fraction),
+        (c.distill_epochs >= 0, "comoga.distill_epochs", "an integer >= 0", c.distill_epochs),
+        (c.distill_minibatches >= 1, "comoga.distill_minibatches", "an integer >= 1", c.distill_minibatches),
+        (c.critic_epochs >= 0, "comoga.critic_epochs", "an integer >= 0", c.critic_epochs),
+        (c.critic_minibatches >= 1, "comoga.critic_minibatches", "an integer >= 1", c.critic_minibatches),
+        (c.distill_lr > 0 and c.critic_lr > 0, "comoga.distill_lr/critic_lr", "numbers > 0",
+         (c.distill_lr, c.critic_lr)),
+        (c.min_std > 0, "comoga.min_std", "a number > 0", c.min_std),
+        (config.network.init_std > 0, "network.init_std", "a number > 0", config.network.init_std),
+    ]
+    for ok, name, expected, got in checks:
+        if not ok:
+            raise ConfigError(f"{name}: expected {expected}, got {got!r}")
+
+
+def load_config_file(path: Any) -> TrainConfig:
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable config.json ({exc})") from exc
+    return TrainConfig.from_dict(data)
+
+
+assert is_dataclass(TrainConfig)

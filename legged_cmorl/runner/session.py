@@ -1,0 +1,184 @@
+"""A training session in a run folder: new run or exact resume, the loop, checkpoints, clean Ctrl-C.
+
+Everything that can be refused (bad config, occupied folder, unreadable or mismatched checkpoint, unknown task) is
+checked *before* anything is written, so a refused command leaves the folder as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from legged_cmorl.io import atomic_write_text
+from legged_cmorl.runner.config import TrainConfig, load_config_file
+from legged_cmorl.runner.logger import MetricsLogger
+from legged_cmorl.runner.trainer import Trainer, check_resumable
+
+EnvFactory = Callable[[TrainConfig, int], Any]
+RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb")
+
+
+class RunDirError(ValueError):
+    """A run folder that cannot be used as asked (already holds a run, or holds none to resume)."""
+
+
+def make_task_env(config: TrainConfig, seed: int) -> Any:
+    """The legged env of the config (legged_cmorl.envs.make)."""
+    from legged_cmorl.envs import make
+
+    return make(config.run.task, num_envs=config.run.num_envs, seed=seed, **config.run.env_overrides)
+
+
+def default_run_dir(config: TrainConfig) -> Path:
+    return Path("runs") / f"{config.run.task}-{config.run.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def holds_run(run_dir: Path) -> list[str]:
+    return [name for name in RUN_MARKERS if (run_dir / name).exists()]
+
+
+class _StopFlag:
+    """First Ctrl-C: finish the current iteration, checkpoint, stop. Second Ctrl-C: stop now (last checkpoint stays)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._previous: Any = None
+
+    def __enter__(self) -> "_StopFlag":
+        try:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not in the main thread: no handler, Ctrl-C behaves as usual
+            self._previous = None
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.stop = True
+        print("\ninterrupt: finishing this iteration and saving a checkpoint (Ctrl-C again to quit now)",
+              file=sys.stderr)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+class Session:
+    """Prepare with `Session.new(...)` or `Session.resume(...)`, then `run()`."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path, trainer: Trainer, resumed_from: int | None,
+                 exact_resume: bool) -> None:
+        self.config, self.run_dir, self.trainer = config, run_dir, trainer
+        self.resumed_from, self.exact_resume = resumed_from, exact_resume
+        self.interrupted = False
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def new(cls, config: TrainConfig, run_dir: Path | None = None, force: bool = False,
+            env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None) -> "Session":
+        run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
+        if run_dir.exists() and not run_dir.is_dir():
+            raise RunDirError(f"{run_dir}: expected a folder for the run, found a file")
+        found = holds_run(run_dir) if run_dir.exists() else []
+        if found and not force:
+            raise RunDirError(f"{run_dir}: already holds a run ({', '.join(found)}); use --resume {run_dir} to "
+                              f"continue it or --force to replace it")
+        env = env_factory(config, config.run.seed)
+        trainer = Trainer(config, env, aggregate_fn)
+        # nothing was written up to here
+        run_dir.mkdir(parents=True, exist_ok=True)
+        for name in found:
+            path = run_dir / name
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
+        return cls(config, run_dir, trainer, None, True)
+
+    @classmethod
+    def resume(cls, run_dir: Path, iterations: int | None = None, env_factory: EnvFactory = make_task_env,
+               aggregate_fn: Any = None) -> "Session":
+        run_dir = Path(run_dir)
+        if not (run_dir / "config.json").is_file():
+            raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
+        config = load_config_file(run_dir / "config.json")
+        payload = load_checkpoint(run_dir)
+        if iterations is not None:
+            config.run.iterations = int(iterations)
+        state = payload.get("trainer_state")
+        has_env_state = isinstance(state, dict) and state.get("env_state") is not None
+        # Without the env's own state the env restarts from fresh episodes, seeded apart from the original ones.
+        seed = config.run.seed if has_env_state else config.run.seed + 7919 * int(payload["iteration"])
+        env = env_factory(config, seed)
+        trainer = Trainer(config, env, aggregate_fn)
+        check_resumable(payload, trainer)
+        exact = trainer.load_state_dict(payload["trainer_state"], payload["actor"])
+        if iterations is not None:
+            atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
+        return cls(config, run_dir, trainer, int(payload["iteration"]), exact)
+
+    # ---------------------------------------------------------------- the loop
+    def save(self) -> Path:
+        trainer = self.trainer
+        payload = trainer.checkpoint_payload(self.run_dir.name)
+        folder = self.run_dir / "checkpoints"
+        path = folder / f"iter_{trainer.iteration:06d}.pt"
+        save_checkpoint(path, payload)
+        save_checkpoint(folder / "latest.pt", payload)
+        return path
+
+    def run(self, progress: bool = True, on_iteration: Callable[[dict[str, float]], None] | None = None) -> int:
+        """Train up to config.run.iterations; returns the iteration reached."""
+        import torch
+
+        trainer, run = self.trainer, self.config.run
+        torch.set_num_threads(run.torch_threads)
+        logger = MetricsLogger(self.run_dir, self.resumed_from)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=run.iterations, initial=trainer.iteration, desc=run.task, unit="it", mininterval=1.0,
+                       dynamic_ncols=True, file=sys.stderr)
+        last_saved = trainer.iteration if self.resumed_from is not None else -1
+        try:
+            with _StopFlag() as flag:
+                while trainer.iteration < run.iterations:
+                    metrics = trainer.train_iteration()
+                    logger.log(metrics)
+                    if trainer.iteration % run.save_interval == 0:
+                        self.save()
+                        last_saved = trainer.iteration
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(_summary(metrics, trainer), refresh=False)
+                    if on_iteration is not None:
+                        on_iteration(metrics)
+                    if flag.stop:
+                        self.interrupted = True
+                        break
+        finally:
+            if trainer.iteration != last_saved:
+                self.save()
+            if bar is not None:
+                bar.close()
+            logger.close()
+        return trainer.iteration
+
+
+def _summary(metrics: dict[str, float], trainer: Trainer) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for name in list(trainer.env.objective_names)[:3]:
+        out[name[:10]] = f"{metrics.get(f'objectives/{name}', float('nan')):.3g}"
+    ratios = [metrics.get(f"costs/{n}", 0.0) / max(float(d), 1e-9)
+              for n, d in zip(trainer.env.constraint_names, trainer.env.constraint_thresholds)]
+    if ratios:
+        out["cost/d max"] = f"{max(ratios):.2f}"
+    if "episodes/length" in metrics:
+        out["ep_len"] = f"{metrics['episodes/length']:.0f}"
+    out["kl"] = f"{metrics.get('kl_old_new', float('nan')):.4f}"
+    out["fps"] = f"{metrics.get('perf/env_steps_per_s', 0):.0f}"
+    return out
