@@ -1,8 +1,9 @@
 """Batched deterministic rollouts of a preference-conditioned policy over a preference grid.
 
 Layout: one env per (preference p, episode e), row b = p * E + e, chunked by whole preferences when P x E exceeds
-`max_envs`. Episode e uses the same command and (where the env allows) the same initial state for every p, so the
-points differ only by the preference. Commands are frozen (`resample_commands=False`).
+`max_envs`. Episode e uses the same command for every p, and with domain randomisation off (the default) every
+episode starts from the same noise-free state, so the points differ only by the preference. Commands are frozen
+(`resample_commands=False`).
 
 Fixed horizon, falls absorbing: every env runs exactly H control steps. Once an episode ends early (a fall, a
 rejected action, a physics blow-up) the robot is counted as down for the rest of the horizon and each remaining
@@ -68,10 +69,12 @@ class GridRollout:
 def evaluation_commands(env: Any, episodes: int, seed: int) -> np.ndarray:
     """E commands drawn uniformly from the robot's command ranges with their own seeded stream, so every
     preference (and every run of the same task and seed) walks the same commands."""
-    ranges = env.robot.commands
+    robot_ranges, config = env.robot.commands, getattr(env, "config", None)
+    ranges = [getattr(config, key, None) or getattr(robot_ranges, key) for key in ("lin_vel_x", "lin_vel_y",
+                                                                                   "yaw_rate")]
     rng = np.random.default_rng([seed, 0xC0FFEE])
-    low = np.array([ranges.lin_vel_x[0], ranges.lin_vel_y[0], ranges.yaw_rate[0]], dtype=np.float64)
-    high = np.array([ranges.lin_vel_x[1], ranges.lin_vel_y[1], ranges.yaw_rate[1]], dtype=np.float64)
+    low = np.array([r[0] for r in ranges], dtype=np.float64)
+    high = np.array([r[1] for r in ranges], dtype=np.float64)
     return (low + (high - low) * rng.uniform(size=(episodes, 3))).astype(np.float32)
 
 
@@ -81,19 +84,6 @@ def _validate_commands(commands: np.ndarray, episodes: int) -> np.ndarray:
         raise ValueError(f"commands: expected finite (vx, vy, yaw_rate) rows, shape ({episodes}, 3) (one per "
                          f"episode), got shape {commands.shape}")
     return commands
-
-
-def _align_initial_states(env: Any, num_points: int, episodes: int) -> np.ndarray | None:
-    """Give every preference episode e's initial state from the first preference's row; returns the new obs.
-
-    Needs `env.set_state` and an observation refresh; envs without them keep their own per-row initial noise
-    (still seeded, so still deterministic)."""
-    if num_points < 2 or not hasattr(env, "set_state"):
-        return None
-    qpos, qvel = np.array(env.qpos), np.array(env.qvel)
-    source = np.tile(np.arange(episodes), num_points)
-    result = env.set_state(qpos[source], qvel[source])
-    return None if result is None else np.asarray(result)
 
 
 def rollout_grid(
@@ -158,11 +148,9 @@ def _rollout_chunk(
     batch = num_points * episodes
     w = np.repeat(preferences, episodes, axis=0)  # row p * E + e
     obs = env.reset()
-    aligned = _align_initial_states(env, num_points, episodes)
     env.set_commands(np.tile(commands, (num_points, 1)))
-    if aligned is not None:
-        obs = aligned
-    # Commands are part of the observation: rebuild it if the env can, else it is stale for the first step only.
+    # Commands are part of the observation: rebuild it after setting them (envs without `observe` would show
+    # the reset's commands for the first step only).
     if hasattr(env, "observe"):
         obs = env.observe()
 

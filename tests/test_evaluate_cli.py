@@ -1,0 +1,171 @@
+"""`legged-cmorl eval` on the real quadruped env with a freshly initialised universal actor checkpoint."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+import torch
+
+from legged_cmorl.algo.modules import NetworkConfig, build_actor
+from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from legged_cmorl.cli import main as cli_main
+from legged_cmorl.envs import make
+from legged_cmorl.evaluate import EvalSubject, RolloutConfig, evaluate, subject_from_run
+from legged_cmorl.evaluate.metrics import expected_utility, hypervolume, normalize, sparsity
+from legged_cmorl.evaluate.rollout import EVAL_OVERRIDES
+
+# A stand command (all-stance gait reference, so the foot-contact cost can be met by standing) and a walk command.
+COMMANDS = ["--command", "0,0,0", "--command", "0.8,0,0.2"]
+FAST = ["--grid", "3", "--horizon", "1.0"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("run")
+    env = make("quadruped", num_envs=1)
+    torch.manual_seed(0)
+    config = NetworkConfig()
+    actor = build_actor(env.obs_dim, env.num_objectives, env.action_dim, config)
+    with torch.no_grad():  # a larger last layer than at init, so the preference visibly changes the actions
+        actor.mean_net[-1].weight.normal_(0.0, 0.05)
+    save_checkpoint(folder / "checkpoints" / "latest.pt", {
+        "format": CHECKPOINT_FORMAT, "run_id": "fresh", "iteration": 0, "algo": "comoga", "task": "quadruped",
+        "task_overrides": {}, "obs_dim": env.obs_dim, "action_dim": env.action_dim,
+        "num_objectives": env.num_objectives, "num_constraints": env.num_constraints,
+        "objective_names": list(env.objective_names), "constraint_names": list(env.constraint_names),
+        "network": config.to_dict(), "actor": actor.state_dict(),
+    })
+    return folder
+
+
+@pytest.fixture(scope="module")
+def cli_report(run_dir: Path) -> dict:
+    assert cli_main(["eval", str(run_dir), *FAST, *COMMANDS]) == 0
+    return json.loads((run_dir / "eval" / "front.json").read_text())
+
+
+def test_cli_writes_consistent_front(run_dir: Path, cli_report: dict) -> None:
+    report = cli_report
+    for key in ("task", "objective_names", "constraint_names", "thresholds", "objective_bounds", "points", "metrics"):
+        assert key in report
+    assert report["task"] == "quadruped" and len(report["points"]) == 3
+    env = make("quadruped", num_envs=1)
+    np.testing.assert_allclose(report["thresholds"], env.constraint_thresholds)
+    assert report["settings"]["horizon_steps"] == round(1.0 / env.control_dt)
+    thresholds = np.array(report["thresholds"])
+    objectives = np.array([p["objectives"] for p in report["points"]])
+    for point in report["points"]:
+        costs = np.array(point["costs"])
+        assert point["feasible"] == bool(np.all(costs <= thresholds))
+        assert np.all((costs >= 0) & (costs <= 1))
+        assert not point["on_front"] or point["feasible"]
+        np.testing.assert_allclose(point["margins"], thresholds - costs, atol=1e-12)
+        np.testing.assert_allclose(np.sum(point["preference"]), 1.0)
+    feasible = np.array([p["feasible"] for p in report["points"]])
+    front = np.array([p["on_front"] for p in report["points"]])
+    for i in np.flatnonzero(feasible):
+        others = objectives[feasible]
+        dominated = np.any(np.all(others >= objectives[i], axis=1) & np.any(others > objectives[i], axis=1))
+        assert front[i] == (not dominated)
+    # The metrics follow from the points with the fixed bounds.
+    bounds = report["objective_bounds"]
+    normalized = normalize(objectives[front], np.array(bounds["min"]), np.array(bounds["max"]))
+    assert report["metrics"]["hypervolume"] == pytest.approx(hypervolume(normalized))
+    assert report["metrics"]["sparsity"] == sparsity(normalized)
+    w = np.array([p["preference"] for p in report["points"]])
+    assert report["metrics"]["expected_utility"] == expected_utility(w, normalized)
+    for name in ("front.png", "constraints.png"):
+        assert matplotlib.image.imread(run_dir / "eval" / name).shape[0] > 200
+
+
+def test_point_matches_a_plain_single_env_rollout(run_dir: Path, cli_report: dict) -> None:
+    """Batched layout check: re-run one preference's episodes, one command at a time, in a plain one-env loop."""
+    subject = subject_from_run(run_dir)
+    point = cli_report["points"][1]
+    horizon = cli_report["settings"]["horizon_steps"]
+    np.testing.assert_allclose(cli_report["settings"]["commands"], [[0, 0, 0], [0.8, 0, 0.2]], atol=1e-7)
+    means_obj, means_cost = [], []
+    for command in cli_report["settings"]["commands"]:
+        env = make("quadruped", num_envs=1, **EVAL_OVERRIDES)
+        env.reset()
+        env.set_commands(np.array(command))
+        obs = env.observe()
+        total_obj, total_cost = np.zeros(env.num_objectives), np.zeros(env.num_constraints)
+        for _ in range(horizon):
+            obs, objectives, costs, terminated, _, _ = env.step(subject.policy(obs, np.array(point["preference"])))
+            assert not terminated[0]  # a fresh actor stands for a second, so no fall accounting is involved
+            total_obj += objectives[0]
+            total_cost += costs[0]
+        means_obj.append(total_obj / horizon)
+        means_cost.append(total_cost / horizon)
+    # Batched torch matmuls may round differently from batch-1 ones: allow float32 noise only.
+    np.testing.assert_allclose(point["objectives"], np.mean(means_obj, axis=0), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(point["costs"], np.mean(means_cost, axis=0), rtol=1e-4, atol=1e-5)
+    # The preference reaches the actions: the three points are not copies of each other.
+    assert len({tuple(p["objectives"]) for p in cli_report["points"]}) == 3
+
+
+def test_same_seed_same_numbers(run_dir: Path) -> None:
+    subject = subject_from_run(run_dir)
+    config = dict(episodes=2, horizon_s=0.5, seed=3)
+    first = evaluate(subject, grid=3, config=RolloutConfig(**config))
+    again = evaluate(subject, grid=3, config=RolloutConfig(**config))
+    assert first["points"] == again["points"] and first["metrics"] == again["metrics"]
+    # Domain randomisation on is still seeded: deterministic, but a different evaluation.
+    dr = dict(config, env_overrides={"randomize": True})
+    dr_first = evaluate(subject, grid=3, config=RolloutConfig(**dr))
+    assert dr_first["points"] == evaluate(subject, grid=3, config=RolloutConfig(**dr))["points"]
+    assert dr_first["points"] != first["points"]
+
+
+def test_falls_are_absorbing_on_the_real_robot(run_dir: Path) -> None:
+    """A policy that slams every joint to its limit falls; its remaining steps score the worst values."""
+    env = make("quadruped", num_envs=1)
+
+    calls = []
+
+    def thrash(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        calls.append(None)  # full-scale bang-bang at 25 Hz on every joint
+        sign = 1.0 if len(calls) % 4 < 2 else -1.0
+        return np.full((len(obs), env.action_dim), 10.0 * sign, dtype=np.float32)
+
+    subject = EvalSubject(policy=thrash, task="quadruped", num_objectives=env.num_objectives, algo="thrash")
+    report = evaluate(subject, grid=2, config=RolloutConfig(episodes=1, horizon_s=3.0,
+                                                           commands=np.zeros((1, 3))))
+    horizon = report["settings"]["horizon_steps"]
+    for point in report["points"]:
+        assert point["fall_rate"] == 1.0 and point["mean_steps_alive"] < horizon
+        down = (horizon - point["mean_steps_alive"]) / horizon
+        assert np.all(np.array(point["costs"]) >= down - 1e-6)  # cost 1 on every step after the fall
+        assert np.all(np.array(point["objectives"]) <= 1.5 * (1 - down) + 1e-6)
+        assert not point["feasible"]
+    assert report["metrics"]["front_size"] == 0 and report["metrics"]["hypervolume"] == 0.0
+
+
+def test_json_flag_prints_the_document(run_dir: Path, capsys, tmp_path: Path) -> None:
+    assert cli_main(["eval", str(run_dir), *FAST, "--episodes", "1", "--json", "--out", str(tmp_path)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads((tmp_path / "front.json").read_text())
+    assert printed["settings"]["episodes"] == 1
+
+
+def test_bad_input_gets_clear_errors(run_dir: Path, tmp_path: Path, capsys) -> None:
+    assert cli_main(["eval", str(tmp_path)]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    broken = tmp_path / "broken"
+    (broken / "checkpoints").mkdir(parents=True)
+    (broken / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    assert cli_main(["eval", str(broken)]) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
+    for flag, value, words in (("--grid", "1", "--grid"), ("--episodes", "0", "--episodes"),
+                               ("--command", "1,2", "--command")):
+        with pytest.raises(SystemExit) as exc:
+            cli_main(["eval", str(run_dir), flag, value])
+        assert exc.value.code == 2
+        assert words in capsys.readouterr().err
+    with pytest.raises(ValueError, match="grid"):
+        evaluate(subject_from_run(run_dir), grid=1)
