@@ -1,0 +1,42 @@
+"""Batched legged-locomotion tasks (`make`, `list_tasks`) and their gymnasium registrations.
+
+    env = make("quadruped", num_envs=256, seed=0)            # or "biped"; overrides as keyword arguments
+    obs = env.reset()
+    obs, objectives, costs, terminated, truncated, info = env.step(actions)
+
+Importing this package registers `legged_cmorl/Quadruped-v0` and `legged_cmorl/Biped-v0` with gymnasium.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from legged_cmorl.envs.config import TASKS, TaskConfig, list_tasks, resolve_config
+from legged_cmorl.envs.env import LocomotionEnv
+from legged_cmorl.envs.observation import ObsTerm
+
+__all__ = ["make", "list_tasks", "LocomotionEnv", "ObsTerm", "TaskConfig", "TASKS"]
+
+
+def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides: Any) -> LocomotionEnv:
+    """Build `num_envs` batched envs of `task`; unknown tasks or override keys raise ValueError naming them."""
+    from legged_cmorl.robots import load_robot
+
+    config = resolve_config(task, overrides)
+    robot = load_robot(config.robot)
+    return LocomotionEnv(task, robot, config, num_envs=num_envs, seed=seed)
+
+
+def _register_gymnasium() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # gymnasium is a dependency, but the batched env does not need it
+        return
+    for task in TASKS:
+        env_id = f"legged_cmorl/{task.capitalize()}-v0"
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="legged_cmorl.envs.gym_env:LeggedGymEnv",
+                               kwargs={"task": task})
+
+
+_register_gymnasium()

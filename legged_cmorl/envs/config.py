@@ -1,0 +1,166 @@
+"""Task configuration: a robot name plus a plain dataclass of task settings, and override validation.
+
+`make(task, num_envs, **overrides)` copies the task's `TaskConfig` with the overrides applied. Every field is an
+override key; values are checked against the field's type so that a typo or a wrong type fails at `make` with the
+bad key named, never halfway through training. `TaskConfig.to_dict()` is JSON-serialisable and round-trips through
+`make(task, **config_dict)`, which is how a run folder reproduces its env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, fields
+from typing import Any
+
+from legged_cmorl.envs.terms import OBJECTIVES
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    robot: str  # robot folder name under robots/ (or a path), see legged_cmorl.robots.load_robot
+    episode_length_s: float = 20.0
+    objectives: tuple[str, ...] = ("velocity_tracking", "energy_efficiency")  # names in terms.OBJECTIVES
+
+    # Objective scales.
+    tracking_sigma2: float = 0.25  # (m/s)^2 and (rad/s)^2, width of the exp() tracking kernels
+    power_scale_w: float = 100.0  # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w)
+    smoothness_scale: float = 0.1  # smoothness = exp(-mean (a - a_prev)^2 / smoothness_scale)
+
+    # Commands (ranges come from the robot spec unless overridden here).
+    resample_commands: bool = True  # False freezes commands (evaluation, explorer): set them with set_commands
+    lin_vel_x: tuple[float, float] | None = None
+    lin_vel_y: tuple[float, float] | None = None
+    yaw_rate: tuple[float, float] | None = None
+    stand_fraction: float | None = None
+    resample_s: float | None = None
+    stand_threshold: float = 0.1  # |v_xy cmd| and |yaw cmd| below this: told to stand (all-stance reference)
+
+    # Terminations beyond the robot spec's fall_height and termination-body contacts.
+    fall_tilt_deg: float = 60.0  # terminate when the base tilts more than this
+
+    # Actions.
+    action_clip: float = 10.0  # actions are clipped to [-clip, clip] before scaling
+
+    # Domain randomisation; `randomize=False` turns every item below off (exact, noise-free episodes).
+    randomize: bool = True
+    friction_range: tuple[float, float] = (0.4, 1.25)  # foot friction coefficient, per env, drawn at reset
+    link_mass_scale: tuple[float, float] = (0.9, 1.1)  # every robot link's mass and inertia, per env and link
+    base_mass_add_kg: tuple[float, float] = (-1.0, 1.0)  # added to the base body's mass
+    init_joint_noise: float = 0.1  # rad, uniform around the default pose at reset
+    init_vel_noise: float = 0.1  # m/s and rad/s, uniform on the base twist at reset
+    init_random_yaw: bool = True  # uniform heading at reset
+    push_interval_s: float = 8.0  # a velocity kick to the base every this many seconds (0: never)
+    push_vel: float = 0.5  # m/s, uniform in [-push_vel, push_vel] on base x and y velocity
+
+    # Execution (no effect on results: the batch is bit-identical at any thread count).
+    num_threads: int = 0  # 0: min(2, os.cpu_count())
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable: tuples become lists; `make(task, **d)` accepts the result back."""
+        return {f.name: _jsonable(getattr(self, f.name)) for f in fields(self)}
+
+    def resolved_threads(self, num_envs: int) -> int:
+        n = self.num_threads or min(2, os.cpu_count() or 1)
+        return max(1, min(n, num_envs))
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+TASKS: dict[str, TaskConfig] = {
+    "quadruped": TaskConfig(robot="quadruped", power_scale_w=100.0),
+    "biped": TaskConfig(robot="biped", power_scale_w=200.0),
+}
+
+
+def list_tasks() -> list[str]:
+    return list(TASKS)
+
+
+def task_config(task: str) -> TaskConfig:
+    if task not in TASKS:
+        raise ValueError(f"task: unknown task {task!r}; known tasks: {', '.join(TASKS)}")
+    return TASKS[task]
+
+
+_PAIR_FIELDS = {"lin_vel_x", "lin_vel_y", "yaw_rate", "friction_range", "link_mass_scale", "base_mass_add_kg"}
+_OPTIONAL_FLOAT = {"stand_fraction", "resample_s"}
+_FLOAT_FIELDS = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "stand_threshold",
+                 "fall_tilt_deg", "action_clip", "init_joint_noise", "init_vel_noise", "push_interval_s", "push_vel"}
+_BOOL_FIELDS = {"resample_commands", "randomize", "init_random_yaw"}
+_POSITIVE = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "action_clip", "resample_s"}
+
+
+def _check_float(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{key}: expected a number, got {value!r}")
+    value = float(value)
+    if value != value or value in (float("inf"), float("-inf")):
+        raise ValueError(f"{key}: expected a finite number, got {value!r}")
+    if key in _POSITIVE and value <= 0:
+        raise ValueError(f"{key}: expected a positive number, got {value!r}")
+    if key not in _POSITIVE and key not in ("base_mass_add_kg", "lin_vel_x", "lin_vel_y", "yaw_rate") and value < 0:
+        raise ValueError(f"{key}: expected a non-negative number, got {value!r}")
+    return value
+
+
+def _coerce(key: str, value: Any) -> Any:
+    if key == "robot":
+        if not isinstance(value, str) or not value:
+            raise ValueError(f"robot: expected a robot name or folder path, got {value!r}")
+        return value
+    if key == "objectives":
+        if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
+            raise ValueError(f"objectives: expected a non-empty list of names from {sorted(OBJECTIVES)}, "
+                             f"got {value!r}")
+        for name in value:
+            if name not in OBJECTIVES:
+                raise ValueError(f"objectives: unknown objective {name!r}; known: {sorted(OBJECTIVES)}")
+        if len(set(value)) != len(value):
+            raise ValueError(f"objectives: expected distinct names, got {list(value)}")
+        return tuple(value)
+    if key in _BOOL_FIELDS:
+        if not isinstance(value, bool):
+            raise ValueError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if key == "num_threads":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
+        return value
+    if key in _PAIR_FIELDS:
+        if value is None and key in ("lin_vel_x", "lin_vel_y", "yaw_rate"):
+            return None
+        if isinstance(value, str) or not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise ValueError(f"{key}: expected a [low, high] pair of numbers, got {value!r}")
+        low, high = (_check_float(key, v) for v in value)
+        if low > high:
+            raise ValueError(f"{key}: expected low <= high, got {[low, high]}")
+        if key in ("friction_range", "link_mass_scale") and low <= 0:
+            raise ValueError(f"{key}: expected positive values, got {[low, high]}")
+        return (low, high)
+    if key in _OPTIONAL_FLOAT:
+        if value is None:
+            return None
+        value = _check_float(key, value)
+        if key == "stand_fraction" and value > 1:
+            raise ValueError(f"stand_fraction: expected a share in [0, 1], got {value}")
+        return value
+    if key in _FLOAT_FIELDS:
+        return _check_float(key, value)
+    raise AssertionError(f"no validator for config field {key}")  # a new field was added without one
+
+
+def resolve_config(task: str, overrides: dict[str, Any]) -> TaskConfig:
+    """The task's config with `overrides` applied; ValueError naming an unknown key or a bad value."""
+    base = task_config(task)
+    valid = [f.name for f in fields(TaskConfig)]
+    changes = {}
+    for key, value in overrides.items():
+        if key not in valid:
+            raise ValueError(f"unknown override {key!r} for task {task!r}; valid keys: {', '.join(valid)}")
+        changes[key] = _coerce(key, value)
+    return dataclasses.replace(base, **changes)

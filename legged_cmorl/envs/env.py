@@ -1,0 +1,305 @@
+"""`LocomotionEnv`: B batched legged-robot envs on flat ground, with N objectives and M = 3 constraint costs.
+
+The env is a thin coordinator: `BatchPhysics` steps MuJoCo for all envs in one C call, `terms` computes objectives,
+costs and references as numpy functions of batched state, `ObservationBuilder` makes the observation. Nothing in
+`step` loops over envs in Python. All randomness comes from one numpy Generator seeded at construction (or by
+`reset(seed=...)`), consumed in the same order on every run, and the physics batch is bit-identical at any thread
+count, so a seed fixes every episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from legged_cmorl.envs import terms
+from legged_cmorl.envs.config import TaskConfig
+from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
+from legged_cmorl.envs.physics import BatchPhysics, build_task_model
+from legged_cmorl.robots.spec import RobotSpec
+
+
+def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(yaw), 4))
+    out[:, 0] = np.cos(yaw / 2)
+    out[:, 3] = np.sin(yaw / 2)
+    return out
+
+
+class LocomotionEnv:
+    """See docs/contracts.md ("Batched env") and docs/tasks.md for the definitions of every term."""
+
+    def __init__(self, task: str, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
+        self.task = task
+        self.robot = robot
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.overrides: dict[str, Any] = config.to_dict()
+
+        self.model, foot_adr, term_adr = build_task_model(robot)
+        self.physics_dt = float(self.model.opt.timestep)
+        self.control_dt = float(robot.control_dt)
+        self.substeps = int(round(self.control_dt / self.physics_dt))
+        self.max_episode_steps = int(round(config.episode_length_s / self.control_dt))
+        self.physics = BatchPhysics(self.model, robot, self.num_envs, self.substeps,
+                                    config.resolved_threads(self.num_envs), foot_adr, term_adr)
+
+        m = self.model
+        joints = [m.joint(j) for j in robot.joint_names]
+        self._qadr = np.array([int(j.qposadr[0]) for j in joints])
+        self._vadr = np.array([int(j.dofadr[0]) for j in joints])
+        self._jnt_range = np.array([j.range for j in joints], dtype=np.float64)
+        self._jnt_limited = np.array([bool(m.jnt_limited[j.id]) for j in joints])
+        self.default_pose = np.asarray(robot.default_pose, dtype=np.float64)
+        self.action_dim = len(robot.joint_names)
+        self.obs_layout: tuple[ObsTerm, ...] = make_layout(self.action_dim)
+        self._obs = ObservationBuilder(self.obs_layout, self._qadr, self._vadr, self.default_pose)
+        self.obs_dim = self._obs.dim
+
+        self.objective_names: tuple[str, ...] = tuple(config.objectives)
+        self._objective_fns = [terms.OBJECTIVES[n] for n in self.objective_names]
+        self.num_objectives = len(self.objective_names)
+        self.constraint_names: tuple[str, ...] = terms.CONSTRAINT_NAMES
+        self.num_constraints = len(self.constraint_names)
+        self.constraint_thresholds = np.array([robot.thresholds[n] for n in self.constraint_names], dtype=np.float32)
+        self.objective_bounds = np.array([terms.OBJECTIVE_BOUNDS[n] for n in self.objective_names],
+                                         dtype=np.float32)  # [N, 2] per-step (min, max)
+
+        # Initial state template: the "home" keyframe if there is one, else qpos0 with the default pose.
+        qpos0 = m.key("home").qpos.copy() if self.physics._key >= 0 else m.qpos0.copy()
+        qpos0[self._qadr] = self.default_pose
+        self._qpos0 = qpos0
+        self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
+        self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
+        base = m.body(robot.base_body).id
+        self._base_body = base
+        self._robot_bodies = np.array([b for b in range(1, m.nbody) if m.body_rootid[b] == m.body_rootid[base]])
+        self._nominal_mass = m.body_mass[self._robot_bodies].copy()
+        self._nominal_inertia = m.body_inertia[self._robot_bodies].copy()
+        self._friction0 = m.geom_friction[self._foot_geoms, 0].copy()
+
+        cmd = robot.commands
+        self._cmd_ranges = np.array([config.lin_vel_x or cmd.lin_vel_x, config.lin_vel_y or cmd.lin_vel_y,
+                                     config.yaw_rate or cmd.yaw_rate], dtype=np.float64)
+        self._stand_fraction = cmd.stand_fraction if config.stand_fraction is None else config.stand_fraction
+        resample_s = cmd.resample_s if config.resample_s is None else config.resample_s
+        self._resample_steps = max(1, int(round(resample_s / self.control_dt)))
+        self._push_steps = int(round(config.push_interval_s / self.control_dt)) if config.push_interval_s > 0 else 0
+        self._cos_fall = np.cos(np.radians(config.fall_tilt_deg))
+
+        B = self.num_envs
+        self.episode_step = np.zeros(B, dtype=np.int64)
+        self._commands = np.zeros((B, 3))
+        self._last_action = np.zeros((B, self.action_dim))
+        self._all = np.arange(B)
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+        # Until reset(): every env in the un-noised initial pose, so state access works before the first episode.
+        self.physics.reset(self._all.astype(np.int32), np.tile(self._qpos0, (B, 1)), np.zeros((B, m.nv)),
+                           np.tile(self.default_pose, (B, 1)))
+        self._needs_reset = True
+
+    # -- contract attributes ----------------------------------------------------------------------------------
+    @property
+    def qpos(self) -> np.ndarray:
+        view = self.physics.qpos.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def qvel(self) -> np.ndarray:
+        view = self.physics.qvel.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def commands(self) -> np.ndarray:
+        return self._commands.astype(np.float32)
+
+    @property
+    def gait_phase(self) -> np.ndarray:
+        return terms.gait_phase(self.episode_step * self.control_dt, self.robot.gait.period_s)
+
+    @property
+    def standing(self) -> np.ndarray:
+        return terms.is_standing(self._commands, self.config.stand_threshold)
+
+    @property
+    def stance_reference(self) -> np.ndarray:
+        return terms.stance_reference(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
+
+    @property
+    def foot_contacts(self) -> np.ndarray:
+        return self.physics.foot_contacts_now()
+
+    @property
+    def last_action(self) -> np.ndarray:
+        return self._last_action.astype(np.float32)
+
+    # -- commands ---------------------------------------------------------------------------------------------
+    def _sample_commands(self, ids: np.ndarray) -> None:
+        n = len(ids)
+        low, high = self._cmd_ranges[:, 0], self._cmd_ranges[:, 1]
+        cmd = low + (high - low) * self.rng.random((n, 3))
+        stand = self.rng.random(n) < self._stand_fraction
+        cmd[stand] = 0.0
+        # Commands too small to walk meaningfully become exact stand commands (all-stance reference).
+        cmd[terms.is_standing(cmd, self.config.stand_threshold)] = 0.0
+        self._commands[ids] = cmd
+
+    def set_commands(self, commands: np.ndarray) -> None:
+        """Set (vx, vy, yaw_rate) in the base frame for all envs: [B, 3], or [3] for every env."""
+        c = np.asarray(commands, dtype=np.float64)
+        if c.shape == (3,):
+            c = np.broadcast_to(c, (self.num_envs, 3))
+        if c.shape != (self.num_envs, 3) or not np.all(np.isfinite(c)):
+            raise ValueError(f"commands: expected finite [{self.num_envs}, 3] or [3] (vx, vy, yaw_rate), "
+                             f"got shape {np.shape(commands)}")
+        self._commands[:] = c
+
+    # -- state access -----------------------------------------------------------------------------------------
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray, env_ids: np.ndarray | None = None) -> None:
+        """Overwrite the simulation state of `env_ids` (all when None); rows of qpos [n, nq], qvel [n, nv]."""
+        ids = self._all if env_ids is None else np.unique(np.asarray(env_ids, dtype=np.int64))
+        if ids.size and (ids[0] < 0 or ids[-1] >= self.num_envs):
+            raise ValueError(f"env_ids: expected indices in [0, {self.num_envs}), got {ids.tolist()}")
+        qpos = np.broadcast_to(np.asarray(qpos, dtype=np.float64), (len(ids), self.model.nq))
+        qvel = np.broadcast_to(np.asarray(qvel, dtype=np.float64), (len(ids), self.model.nv))
+        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+            raise ValueError("set_state: expected finite qpos and qvel")
+        self.physics.set_state(ids.astype(np.int32), qpos, qvel)
+        self._needs_reset = False
+
+    def observe(self) -> np.ndarray:
+        """The current observation of every env, float32 [B, obs_dim]."""
+        return self._obs(self.physics.qpos, self.physics.qvel, self._commands, self._last_action, self.gait_phase)
+
+    # -- reset ------------------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Reset every env (re-seeding the generator if `seed` is given); returns obs [B, obs_dim]."""
+        if seed is not None:
+            self._seed = int(seed)
+            self.rng = np.random.default_rng(self._seed)
+        self._reset_envs(self._all)
+        self._needs_reset = False
+        return self.observe()
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        n = len(ids)
+        if n == 0:
+            return
+        cfg, rng = self.config, self.rng
+        qpos = np.tile(self._qpos0, (n, 1))
+        qvel = np.zeros((n, self.model.nv))
+        if cfg.randomize:
+            noise = rng.uniform(-cfg.init_joint_noise, cfg.init_joint_noise, (n, self.action_dim))
+            joints = self.default_pose + noise
+            lo, hi = self._jnt_range[:, 0], self._jnt_range[:, 1]
+            qpos[:, self._qadr] = np.where(self._jnt_limited, np.clip(joints, lo, hi), joints)
+            qvel[:, 0:6] = rng.uniform(-cfg.init_vel_noise, cfg.init_vel_noise, (n, 6))
+            if cfg.init_random_yaw:
+                qpos[:, 3:7] = _yaw_quat(rng.uniform(-np.pi, np.pi, n))
+            self._randomize_model(ids)
+        ctrl = np.tile(self.default_pose, (n, 1))
+        self.physics.reset(ids.astype(np.int32), qpos, qvel, ctrl)
+        self.episode_step[ids] = 0
+        self._last_action[ids] = 0.0
+        self._sample_commands(ids)
+
+    def _randomize_model(self, ids: np.ndarray) -> None:
+        cfg, rng, n = self.config, self.rng, len(ids)
+        ids32 = ids.astype(np.int32)
+        mu = rng.uniform(*cfg.friction_range, n)
+        self.physics.set_geom_friction(ids32, self._foot_geoms, mu)
+        scale = rng.uniform(*cfg.link_mass_scale, (n, len(self._robot_bodies)))
+        mass = self._nominal_mass * scale
+        base_col = int(np.flatnonzero(self._robot_bodies == self._base_body)[0])
+        added = rng.uniform(*cfg.base_mass_add_kg, n)
+        mass[:, base_col] = np.maximum(mass[:, base_col] + added, 0.1 * self._nominal_mass[base_col])
+        ratio = mass / self._nominal_mass
+        inertia = self._nominal_inertia[None] * ratio[:, :, None]  # uniform density change: inertia ~ mass
+        self.physics.set_body_mass(ids32, self._robot_bodies, mass, inertia)
+
+    # -- step -------------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray):
+        """Apply actions [B, action_dim] for one control step; see docs/contracts.md for the returned tuple."""
+        if self._needs_reset:
+            self.reset()
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"actions: expected shape ({self.num_envs}, {self.action_dim}), got {a.shape}")
+        a = a.astype(np.float64)
+        invalid = ~np.isfinite(a).all(axis=1)
+        if invalid.any():
+            a[invalid] = 0.0
+        clip = self.config.action_clip
+        np.clip(a, -clip, clip, out=a)
+
+        phys = self.physics
+        phys.ctrl[:] = self.default_pose + self.robot.action_scale * a
+        if self._push_steps and self.config.randomize:
+            self._push()
+        res = phys.step()
+        self.episode_step += 1
+
+        qpos, qvel = phys.qpos, phys.qvel
+        quat = qpos[:, 3:7]
+        ang_vel_b = terms.base_ang_vel(qvel)
+        lin_vel_b = terms.base_lin_vel(qpos, qvel)
+        phase = self.gait_phase
+        reference = terms.stance_reference(phase, self._phase_offsets, self.robot.gait.duty, self.standing)
+
+        ctx = terms.StepContext(lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, commands=self._commands, power=res.power,
+                                action=a, last_action=self._last_action, config=self.config)
+        objectives = np.empty((self.num_envs, self.num_objectives), dtype=np.float32)
+        for i, fn in enumerate(self._objective_fns):
+            objectives[:, i] = fn(ctx)
+        costs = np.empty((self.num_envs, self.num_constraints), dtype=np.float32)
+        costs[:, 0] = terms.foot_contact_cost(res.foot_contacts, reference)
+        costs[:, 1] = terms.balance_cost(quat, self.robot.max_tilt_deg)
+        costs[:, 2] = terms.height_cost(qpos[:, 2], self.robot.min_height)
+
+        up_z = -terms.projected_gravity(quat)[:, 2]
+        fell = res.termination_contact | (up_z < self._cos_fall) | (qpos[:, 2] < self.robot.fall_height)
+        unstable = res.unstable
+        if unstable.any():  # a blown-up state measures nothing: worst objectives, every cost on
+            objectives[unstable] = self.objective_bounds[:, 0]
+            costs[unstable] = 1.0
+        terminated = fell | invalid | unstable
+        truncated = (self.episode_step >= self.max_episode_steps) & ~terminated
+
+        self._last_action = a
+        if self.config.resample_commands:
+            due = (self.episode_step % self._resample_steps == 0) & ~(terminated | truncated)
+            if due.any():
+                self._sample_commands(np.flatnonzero(due))
+
+        ended = terminated | truncated
+        if unstable.any():
+            phys.qpos[unstable] = np.nan_to_num(phys.qpos[unstable], nan=0.0, posinf=0.0, neginf=0.0)
+            phys.qvel[unstable] = 0.0
+        obs = self.observe()
+        final_obs = obs.copy()
+        if ended.any():
+            ids = np.flatnonzero(ended)
+            self._reset_envs(ids)
+            obs[ids] = self._obs(phys.qpos[ids], phys.qvel[ids], self._commands[ids], self._last_action[ids],
+                                 self.gait_phase[ids])
+            if unstable.any():
+                final_obs[unstable] = obs[unstable]
+        info = {"final_obs": final_obs, "time_outs": truncated.copy(), "invalid_action": invalid,
+                "physics_reset": unstable, "power": res.power.astype(np.float32)}
+        return obs, objectives, costs, terminated, truncated, info
+
+    def _push(self) -> None:
+        due = (self.episode_step > 0) & (self.episode_step % self._push_steps == 0)
+        if due.any():
+            ids = np.flatnonzero(due)
+            kick = self.rng.uniform(-self.config.push_vel, self.config.push_vel, (len(ids), 2))
+            self.physics.qvel[ids, 0:2] += kick
+
+    def close(self) -> None:
+        self.physics = None  # releases the batch's thread pool

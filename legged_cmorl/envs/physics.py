@@ -1,0 +1,172 @@
+"""Batched MuJoCo stepping behind one small class, so a GPU backend (MuJoCo Warp) could replace it.
+
+`BatchPhysics` owns every env's simulation state as rows of a `mujoco.batch.Batch` (mujoco >= 4): one C call steps
+all envs for all substeps of a control step on a persistent thread pool, with no Python loop over envs. Measured on
+the 2-core machine it is as fast as `mujoco.rollout` (it keeps each env's solver warm-start in its state row, and its
+results are bit-identical at any thread count, so runs are reproducible whatever the core count).
+
+The task adds, at load time through `mujoco.MjSpec`, the sensors it needs, so the robot MJCF carries no task needs:
+a `contact` sensor ("found") per foot geom against the floor and one per termination body against the floor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+
+from legged_cmorl.robots.spec import RobotSpec
+
+_STAGE_NONE = mujoco.mjtStage.mjSTAGE_NONE.value
+_STAGE_ACC = mujoco.mjtStage.mjSTAGE_ACC.value
+
+# A state is declared blown up when any velocity exceeds this (rad/s or m/s): far beyond any gait, well before
+# MuJoCo's own 1e10 "huge value" check.
+MAX_ABS_QVEL = 1.0e3
+
+
+def _find_floor(spec: mujoco.MjSpec) -> str:
+    """The name of the world's plane geom (flat terrain), naming it if the scene left it anonymous."""
+    planes = [g for g in spec.worldbody.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]
+    if not planes:
+        raise ValueError("scene: expected a plane geom in the worldbody as the floor, found none")
+    if not planes[0].name:
+        planes[0].name = "cmorl_floor"
+    return planes[0].name
+
+
+def build_task_model(robot: RobotSpec) -> tuple[mujoco.MjModel, int, int]:
+    """Compile the robot's scene with the task's contact sensors; returns (model, foot_adr, termination_adr).
+
+    foot_adr / termination_adr are the sensordata addresses of the len(foot_geoms) foot sensors and the
+    len(termination_bodies) termination sensors (each one value: the number of contacts found, 0 when none).
+    """
+    spec = mujoco.MjSpec.from_file(str(robot.scene_xml))
+    floor = _find_floor(spec)
+    found = [1, 0, 1]  # intprm: data = "found" (bit 0), reduce = none, num = 1
+    for geom in robot.foot_geoms:
+        spec.add_sensor(name=f"cmorl_foot_{geom}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                        objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=geom,
+                        reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=floor, intprm=found)
+    for body in robot.termination_bodies:
+        spec.add_sensor(name=f"cmorl_term_{body}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                        objtype=mujoco.mjtObj.mjOBJ_BODY, objname=body,
+                        reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=floor, intprm=found)
+    model = spec.compile()
+    foot_adr = int(model.sensor(f"cmorl_foot_{robot.foot_geoms[0]}").adr[0])
+    term_adr = int(model.sensor(f"cmorl_term_{robot.termination_bodies[0]}").adr[0])
+    return model, foot_adr, term_adr
+
+
+@dataclass
+class StepResult:
+    """What one control step measured, per env (arrays with batch axis B)."""
+
+    power: np.ndarray  # [B] W, sum_j |tau_j qdot_j| averaged over the substeps
+    foot_contacts: np.ndarray  # bool [B, F], during the last substep
+    termination_contact: np.ndarray  # bool [B], a termination body touched the floor in any substep
+    unstable: np.ndarray  # bool [B], NaN / MuJoCo warning / absurd velocity: the state must be reset
+
+
+class BatchPhysics:
+    """num_envs simulations of one model, stepped `substeps` physics steps per control step."""
+
+    def __init__(self, model: mujoco.MjModel, robot: RobotSpec, num_envs: int, substeps: int, num_threads: int,
+                 foot_adr: int, term_adr: int):
+        self.model = model
+        self.num_envs = num_envs
+        self.substeps = substeps
+        self.batch = mjbatch.Batch(model, nsim=num_envs, nthread=num_threads)
+        self.qpos = self.batch.bind("qpos")  # live [B, nq] views of the state rows
+        self.qvel = self.batch.bind("qvel")
+        self.ctrl = self.batch.bind("ctrl")
+        self._time = self.batch.bind("time")
+        self._sensordata = self.batch.bind("sensordata")  # refreshed by every call
+        self._warning = self.batch.warning  # [B, mjNWARNING, (lastinfo, number)]
+        nfoot, nterm = len(robot.foot_geoms), len(robot.termination_bodies)
+        self._foot = slice(foot_adr, foot_adr + nfoot)
+        self._term = slice(term_adr, term_adr + nterm)
+        dof = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
+        act = np.array([model.actuator(a).id for a in robot.actuator_names])
+        self._dof = _as_slice(dof)
+        self._act = _as_slice(act)
+        self._out: dict | None = None  # reused record buffers
+        self._key = model.key("home").id if _has_key(model, "home") else -1
+
+    # -- stepping -------------------------------------------------------------------------------------------
+    def step(self) -> StepResult:
+        """Advance every env `substeps` physics steps with the current ctrl; measure power, contacts, health."""
+        qvel_before = self.qvel[:, self._dof].copy()
+        self._out = self.batch.rollout(self.substeps, record=("qvel", "actuator_force", "sensordata"),
+                                       out=self._out)
+        # actuator_force of substep k was computed at the state before substep k, whose velocity is the recorded
+        # qvel of substep k-1: pair them so power is tau * qdot of one instant.
+        joint_vel = np.empty((self.num_envs, self.substeps, qvel_before.shape[1]))
+        joint_vel[:, 0] = qvel_before
+        joint_vel[:, 1:] = self._out["qvel"][:, :-1, self._dof]
+        power = np.sum(np.abs(self._out["actuator_force"][:, :, self._act] * joint_vel), axis=2).mean(axis=1)
+        sens = self._out["sensordata"]
+        foot = sens[:, -1, self._foot] > 0
+        term = np.any(sens[:, :, self._term] > 0, axis=(1, 2))
+        return StepResult(power=power, foot_contacts=foot, termination_contact=term, unstable=self.unstable())
+
+    def unstable(self) -> np.ndarray:
+        """bool [B]: a MuJoCo warning fired, or the state holds NaN/inf or a velocity above MAX_ABS_QVEL."""
+        warned = self._warning[:, :, 1].any(axis=1)
+        finite = np.isfinite(self.qpos).all(axis=1) & np.isfinite(self.qvel).all(axis=1)
+        fast = np.abs(np.nan_to_num(self.qvel, nan=np.inf)).max(axis=1) > MAX_ABS_QVEL
+        return warned | ~finite | fast
+
+    # -- state ----------------------------------------------------------------------------------------------
+    def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+        """Reset envs `ids` (sorted int array) to the given state: clears time, warm-start, warnings, forces."""
+        if len(ids) == 0:
+            return
+        self.batch.reset(ids, keyframe=self._key, stage=_STAGE_NONE)
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self.ctrl[ids] = ctrl
+        self.batch.forward(ids, stage=_STAGE_ACC)  # sensors (contacts) of the new state
+
+    def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Overwrite positions and velocities of envs `ids` (keeps time and ctrl) and recompute their sensors."""
+        self.qpos[ids] = qpos
+        self.qvel[ids] = qvel
+        self.batch.forward(ids, stage=_STAGE_ACC)
+
+    def foot_contacts_now(self) -> np.ndarray:
+        """bool [B, F] from the sensors of the last call (after step: the last substep; after reset: the state)."""
+        return self._sensordata[:, self._foot] > 0
+
+    # -- domain randomisation -------------------------------------------------------------------------------
+    def set_geom_friction(self, ids: np.ndarray, geom_ids: np.ndarray, mu: np.ndarray) -> None:
+        """Sliding friction mu [len(ids)] on geoms `geom_ids` of envs `ids` (the feet, which have contact priority)."""
+        friction = self.batch.expand("geom_friction")
+        friction[np.ix_(ids, geom_ids, [0])] = mu[:, None, None]
+
+    def set_body_mass(self, ids: np.ndarray, body_ids: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> None:
+        """Per-env masses [n, K] and diagonal inertias [n, K, 3] of bodies `body_ids`; recomputes model constants."""
+        self.batch.expand("body_mass")[np.ix_(ids, body_ids)] = mass
+        self.batch.expand("body_inertia")[np.ix_(ids, body_ids)] = inertia
+        self.batch.set_const(ids)
+
+    def env_model(self, env_id: int) -> mujoco.MjModel:
+        """A standalone MjModel of env `env_id` with its randomised parameters (for rendering or checks)."""
+        return self.batch.get_model(env_id)
+
+
+def _has_key(model: mujoco.MjModel, name: str) -> bool:
+    try:
+        model.key(name)
+        return True
+    except KeyError:
+        return False
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A contiguous ascending index array as a slice (basic indexing: views, faster); otherwise the array."""
+    if len(index) and np.all(np.diff(index) == 1):
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index

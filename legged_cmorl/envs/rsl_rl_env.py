@@ -1,0 +1,71 @@
+"""An rsl_rl `VecEnv` over a batched task, scalarised so stock `rsl_rl.runners.OnPolicyRunner` + PPO can train it.
+
+reward = preference . objectives - cost_weights . costs (a fixed linear scalarisation with a fixed cost penalty:
+the classic baseline CoMOGA is compared against). The preference is appended to every observation, so a policy
+trained here has the universal policy's input layout [obs, w].
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from legged_cmorl.envs.env import LocomotionEnv
+
+
+class RslRlVecEnv(VecEnv):
+    def __init__(self, env: LocomotionEnv, preference: Sequence[float] | None = None,
+                 cost_weights: Sequence[float] | None = None, device: str = "cpu"):
+        n, m = env.num_objectives, env.num_constraints
+        w = np.full(n, 1.0 / n) if preference is None else np.asarray(preference, dtype=np.float64)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0) or abs(w.sum() - 1) > 1e-4:
+            raise ValueError(f"preference: expected {n} non-negative weights summing to 1, got {np.ravel(w).tolist()}")
+        lam = np.ones(m) if cost_weights is None else np.asarray(cost_weights, dtype=np.float64)
+        if lam.shape != (m,) or not np.all(np.isfinite(lam)) or np.any(lam < 0):
+            raise ValueError(f"cost_weights: expected {m} non-negative numbers, got {np.ravel(lam).tolist()}")
+        self.env = env
+        self.preference = w.astype(np.float32)
+        self.cost_weights = lam.astype(np.float32)
+        self.num_envs = env.num_envs
+        self.num_actions = env.action_dim
+        self.max_episode_length = env.max_episode_steps
+        self.device = device
+        self.cfg = {"task": env.task, "overrides": env.overrides, "preference": self.preference.tolist(),
+                    "cost_weights": self.cost_weights.tolist()}
+        self._pref_block = np.broadcast_to(self.preference, (self.num_envs, n))
+        self._obs = self._with_preference(env.reset())
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return torch.as_tensor(self.env.episode_step, device=self.device)
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # OnPolicyRunner.learn(init_at_random_ep_len=True) spreads episode ends this way.
+        steps = np.asarray(torch.as_tensor(value).cpu().numpy(), dtype=np.int64).reshape(self.num_envs)
+        self.env.episode_step[:] = np.clip(steps, 0, self.max_episode_length - 1)
+
+    def _with_preference(self, obs: np.ndarray) -> TensorDict:
+        full = np.concatenate([obs, self._pref_block], axis=1)
+        return TensorDict({"policy": torch.from_numpy(full).to(self.device)}, batch_size=[self.num_envs],
+                          device=self.device)
+
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor):
+        a = actions.detach().to("cpu", torch.float32).numpy()
+        obs, objectives, costs, terminated, truncated, info = self.env.step(a)
+        reward = objectives @ self.preference - costs @ self.cost_weights
+        self._obs = self._with_preference(obs)
+        dones = torch.from_numpy(terminated | truncated).to(self.device, torch.long)
+        extras = {
+            "time_outs": torch.from_numpy(truncated).to(self.device),
+            "log": {f"/objective/{k}": float(objectives[:, i].mean()) for i, k in enumerate(self.env.objective_names)}
+            | {f"/cost/{k}": float(costs[:, i].mean()) for i, k in enumerate(self.env.constraint_names)},
+        }
+        return self._obs, torch.from_numpy(reward.astype(np.float32)).to(self.device), dones, extras

@@ -1,0 +1,163 @@
+"""Task terms as pure numpy functions of batched state: objectives, costs, observations, gait reference.
+
+Every function takes arrays with a leading batch axis B and returns arrays with that axis, with no MuJoCo objects
+and no Python loop over envs, so the same code serves the CPU batch today and a GPU backend later, and each term can
+be unit-tested on synthetic arrays. MuJoCo conventions: quaternions are (w, x, y, z); a free joint's qvel[0:3] is
+the world-frame linear velocity and qvel[3:6] the body-frame angular velocity.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+# ---------------------------------------------------------------------------------------------------------------
+# Frames
+
+
+def quat_rotate_inverse(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """Express world vectors `vec` [B, 3] in the frames of unit quaternions `quat` [B, 4] (w, x, y, z): R(q)^T v.
+
+    Rotating v by (w, u) is v + w t + u x t with t = 2 u x v; the inverse uses the conjugate (w, -u). Two cross
+    products per row are cheaper than building B rotation matrices.
+    """
+    w = quat[:, :1]
+    u = -quat[:, 1:4]  # the conjugate rotates world -> body
+    t = 2.0 * np.cross(u, vec)
+    return vec + w * t + np.cross(u, t)
+
+
+def projected_gravity(quat: np.ndarray) -> np.ndarray:
+    """The unit gravity direction (0, 0, -1) in the base frame, [B, 3]; (0, 0, -1) when upright."""
+    # R^T e_z is the third row of R, written out for (w, x, y, z).
+    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    out = np.empty((quat.shape[0], 3), dtype=quat.dtype)
+    out[:, 0] = -2.0 * (x * z - w * y)
+    out[:, 1] = -2.0 * (y * z + w * x)
+    out[:, 2] = -(1.0 - 2.0 * (x * x + y * y))
+    return out
+
+
+def tilt_deg(quat: np.ndarray) -> np.ndarray:
+    """Angle between the base's z axis and the world's vertical, degrees [B] (0 upright, 90 on its side)."""
+    up_z = -projected_gravity(quat)[:, 2]
+    return np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
+
+
+def base_lin_vel(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """Linear velocity of the free-floating base in its own frame, [B, 3]."""
+    return quat_rotate_inverse(qpos[:, 3:7], qvel[:, 0:3])
+
+
+def base_ang_vel(qvel: np.ndarray) -> np.ndarray:
+    """Angular velocity of the base in its own frame (what a gyro reads), [B, 3]: MuJoCo stores it so already."""
+    return qvel[:, 3:6]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Gait reference
+
+
+def gait_phase(episode_time: np.ndarray, period_s: float) -> np.ndarray:
+    """Phase of the gait clock in [0, 1), [B]: (t / period) mod 1, t the time since the episode started."""
+    return np.mod(episode_time / period_s, 1.0)
+
+
+def stance_reference(phase: np.ndarray, phase_offsets: np.ndarray, duty: float, standing: np.ndarray) -> np.ndarray:
+    """Which feet should be on the ground, bool [B, F].
+
+    Foot f is in stance while ((phase + offset_f) mod 1) < duty; envs told to stand (`standing` [B]) keep every
+    foot in stance.
+    """
+    local = np.mod(phase[:, None] + np.asarray(phase_offsets)[None, :], 1.0)
+    return (local < duty) | standing[:, None]
+
+
+def is_standing(commands: np.ndarray, threshold: float) -> np.ndarray:
+    """An env is told to stand when |v_xy command| < threshold and |yaw-rate command| < threshold, bool [B]."""
+    return (np.hypot(commands[:, 0], commands[:, 1]) < threshold) & (np.abs(commands[:, 2]) < threshold)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Objectives (higher is better, bounded per step)
+
+
+def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray, sigma2: float = 0.25
+                      ) -> np.ndarray:
+    """exp(-|v_xy - v_cmd|^2 / sigma2) + 0.5 exp(-(w_z - w_cmd)^2 / sigma2), in (0, 1.5]; base-frame velocities."""
+    err_lin = np.sum(np.square(lin_vel_b[:, :2] - commands[:, :2]), axis=1)
+    err_yaw = np.square(ang_vel_b[:, 2] - commands[:, 2])
+    return np.exp(-err_lin / sigma2) + 0.5 * np.exp(-err_yaw / sigma2)
+
+
+def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray:
+    """Mechanical power sum_j |tau_j * qdot_j| in W, averaged over the substeps of a control step.
+
+    actuator_force, joint_vel: [B, S, J] (S substeps) or [B, J], force and velocity of the same instant.
+    """
+    power = np.sum(np.abs(actuator_force * joint_vel), axis=-1)
+    return power.mean(axis=1) if power.ndim == 2 else power
+
+
+def energy_efficiency(power: np.ndarray, power_scale: float) -> np.ndarray:
+    """exp(-power / power_scale), in (0, 1]: 1 at zero joint power, 1/e at `power_scale` watts."""
+    return np.exp(-power / power_scale)
+
+
+def smoothness(action: np.ndarray, last_action: np.ndarray, scale: float) -> np.ndarray:
+    """exp(-mean_j (a_j - a_prev_j)^2 / scale), in (0, 1]: penalises the action rate."""
+    return np.exp(-np.mean(np.square(action - last_action), axis=1) / scale)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Costs (in [0, 1] per step)
+
+
+def foot_contact_cost(contacts: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Fraction of feet whose contact state disagrees with the stance reference, [B] in [0, 1]."""
+    return np.mean(contacts != reference, axis=1)
+
+
+def balance_cost(quat: np.ndarray, max_tilt_deg: float) -> np.ndarray:
+    """1 while the base tilts more than max_tilt_deg from upright, else 0."""
+    # cos is monotone on [0, 180]: tilt > max  <=>  up_z < cos(max); avoids arccos on the hot path.
+    up_z = -projected_gravity(quat)[:, 2]
+    return (up_z < np.cos(np.radians(max_tilt_deg))).astype(np.float64)
+
+
+def height_cost(base_z: np.ndarray, min_height: float) -> np.ndarray:
+    """1 while the base is lower than min_height (flat floor at z = 0), else 0."""
+    return (base_z < min_height).astype(np.float64)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Registries: the task config picks terms by name; the algorithm only ever sees the resulting arrays.
+
+
+class StepContext:
+    """What the objective functions may read after a control step (plain attributes, arrays with batch axis B)."""
+
+    __slots__ = ("lin_vel_b", "ang_vel_b", "commands", "power", "action", "last_action", "config")
+
+    def __init__(self, **kwargs):
+        for key, value in kwargs.items():
+            setattr(self, key, value)
+
+
+ObjectiveFn = Callable[[StepContext], np.ndarray]
+
+OBJECTIVES: dict[str, ObjectiveFn] = {
+    "velocity_tracking": lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2),
+    "energy_efficiency": lambda c: energy_efficiency(c.power, c.config.power_scale_w),
+    "smoothness": lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale),
+}
+
+# Per-step bounds of each objective, for normalising fronts and hypervolume references.
+OBJECTIVE_BOUNDS: dict[str, tuple[float, float]] = {
+    "velocity_tracking": (0.0, 1.5),
+    "energy_efficiency": (0.0, 1.0),
+    "smoothness": (0.0, 1.0),
+}
+
+CONSTRAINT_NAMES: tuple[str, ...] = ("foot_contact", "balance", "height")
