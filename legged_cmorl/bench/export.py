@@ -74,10 +74,14 @@ def run(run_dir: str | None = None, calls: int = 3000, rounds: int = 5) -> dict:
     preference = np.full((1, actor.num_objectives), 1.0 / actor.num_objectives, dtype=np.float32)
 
     with tempfile.TemporaryDirectory() as tmp:
+        started = time.perf_counter()
         onnx_path = Path(tmp) / "policy.onnx"
         onnx_path.write_bytes(onnx_bytes(policy))
+        export_s = {"onnx": time.perf_counter() - started}
+        started = time.perf_counter()
         pt_path = Path(tmp) / "policy.pt"
         pt_path.write_bytes(torchscript_bytes(policy))
+        export_s["torchscript"] = time.perf_counter() - started
         session = onnx_session(onnx_path, threads=1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -124,6 +128,7 @@ def run(run_dir: str | None = None, calls: int = 3000, rounds: int = 5) -> dict:
             "onnxruntime_vs_torch_eager_median": onnx_median / stats["torch_eager"]["median_us"],
             "onnxruntime_vs_torchscript_median": onnx_median / stats["torchscript"]["median_us"],
         },
+        "export_seconds": export_s,  # the first ONNX export in a process includes importing onnxscript
         "target": {"onnxruntime_median_below_us": 50.0, "met": onnx_median < 50.0
                    and onnx_median <= stats["torchscript"]["median_us"]},
         "versions": {"torch": torch.__version__, "onnxruntime": _ort_version(), "python": platform.python_version()},
