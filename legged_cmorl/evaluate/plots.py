@@ -12,6 +12,7 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.ticker  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -65,6 +66,8 @@ def plot_front(report: dict[str, Any], path: str | os.PathLike) -> None:
         ax.set_xlabel(f"{names[a]} (mean per step)")
         ax.set_ylabel(f"{names[b]} (mean per step)")
         ax.margins(0.15)  # room for the preference labels
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))  # long tick labels of close points overlap
+        ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(6))
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
     colorbar = fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=axes[0].tolist())
@@ -92,6 +95,8 @@ def plot_constraints(report: dict[str, Any], path: str | os.PathLike) -> None:
         ax.scatter(x[~feasible & satisfied], c[~feasible & satisfied, k], s=70, facecolors="none",
                    edgecolors="tab:orange", label="point infeasible elsewhere", zorder=2)
         ax.axhline(thresholds[k], color="black", ls="--", lw=1.0, label=f"threshold {thresholds[k]:.3g}")
+        top = max(thresholds[k], float(np.max(c[:, k] + c_std[:, k]))) * 1.15 or 1.0
+        ax.set_ylim(-0.04 * top, top)  # costs are >= 0: no empty negative half
         ax.set_ylabel(f"{names[k]}\n(cost per step)")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=7)
