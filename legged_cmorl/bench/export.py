@@ -24,9 +24,9 @@ from legged_cmorl.algo.modules import NetworkConfig, UniversalActor
 from legged_cmorl.export.graph import DeployablePolicy, onnx_bytes, onnx_session, torchscript_bytes
 from legged_cmorl.export.synthetic import random_actor
 
-# When no run is given and no policy is shipped: an actor of the quadruped task's shape ([128, 128] ELU, 3
-# objectives, 12 joints); latency depends on the shape, not on the weights.
-SYNTHETIC_SHAPE = {"obs_dim": 48, "num_objectives": 3, "action_dim": 12}
+# When no run is given and no policy is shipped: a random actor of this task's shape (default network); latency
+# depends on the shape, not on the weights.
+SYNTHETIC_TASK = "quadruped"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,9 +46,11 @@ def _load_actor(run_dir: str | None) -> tuple[UniversalActor, str]:
     try:
         return load_policy(shipped_policy_dir()).actor, "shipped"
     except CheckpointError:
-        shape = SYNTHETIC_SHAPE
-        return random_actor(shape["obs_dim"], shape["num_objectives"], shape["action_dim"], NetworkConfig()), \
-            "synthetic"
+        from legged_cmorl.envs import make
+
+        env = make(SYNTHETIC_TASK, num_envs=1)
+        actor = random_actor(env.obs_dim, env.num_objectives, env.action_dim, NetworkConfig())
+        return actor, f"synthetic ({SYNTHETIC_TASK} shape, random weights)"
 
 
 def _time_calls(fn: Callable[[], object], calls: int) -> list[int]:
