@@ -169,3 +169,22 @@ def test_bad_input_gets_clear_errors(run_dir: Path, tmp_path: Path, capsys) -> N
         assert words in capsys.readouterr().err
     with pytest.raises(ValueError, match="grid"):
         evaluate(subject_from_run(run_dir), grid=1)
+
+
+def test_an_obs_appended_baseline_actor_plugs_in() -> None:
+    """A stock rsl_rl MLP reading [obs, w] (how a PPO-Lagrangian baseline sees the preference) is scored by the
+    same code; its actions really depend on w."""
+    from rsl_rl.modules.mlp import MLP
+
+    from legged_cmorl.evaluate import PreferenceAppendedPolicy
+
+    env = make("quadruped", num_envs=1)
+    torch.manual_seed(1)
+    actor = MLP(env.obs_dim + env.num_objectives, env.action_dim, [32, 32])
+    policy = PreferenceAppendedPolicy(actor)
+    obs = env.reset()
+    assert not np.allclose(policy(obs, np.array([1.0, 0.0])), policy(obs, np.array([0.0, 1.0])))
+    subject = EvalSubject(policy=policy, task="quadruped", num_objectives=env.num_objectives, algo="ppo-lag")
+    report = evaluate(subject, grid=2, config=RolloutConfig(episodes=1, horizon_s=0.5))
+    assert report["subject"]["algo"] == "ppo-lag" and len(report["points"]) == 2
+    assert report["points"][0]["objectives"] != report["points"][1]["objectives"]
