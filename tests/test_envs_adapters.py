@@ -1,0 +1,78 @@
+"""The gymnasium registration passes gymnasium's own checker; stock rsl_rl PPO trains on the rsl_rl adapter."""
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+import legged_cmorl.envs  # noqa: F401  (registers the gymnasium ids)
+from legged_cmorl.envs import make
+from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
+
+
+@pytest.mark.parametrize("env_id", ["legged_cmorl/Quadruped-v0", "legged_cmorl/Biped-v0"])
+def test_gymnasium_check_env(env_id):
+    env = gymnasium.make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # vector rewards (MO-Gymnasium convention) draw a warning, not an error
+        check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=5)
+    obs2, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(obs, obs2)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert reward.shape == (2,) and reward.dtype == np.float32
+    assert info["cost"].shape == (3,) and env.observation_space.contains(obs)
+
+
+def test_gymnasium_returns_final_obs_and_accepts_overrides():
+    env = gymnasium.make("legged_cmorl/Quadruped-v0", episode_length_s=0.06, randomize=False)
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, _, terminated, truncated, _ = env.step(np.zeros(12, np.float32))
+    assert truncated and not terminated
+    assert obs[-2:] @ np.array([0.0, 1.0]) < 1.0  # last obs of the finished episode: phase not back at 0
+
+
+def _ppo_cfg():
+    return {
+        "num_steps_per_env": 8,
+        "save_interval": 100,
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+        "algorithm": {"class_name": "PPO", "num_learning_epochs": 1, "num_mini_batches": 2, "learning_rate": 1e-3},
+        "actor": {"class_name": "MLPModel", "hidden_dims": [32, 32], "activation": "elu", "obs_normalization": True,
+                  "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
+        "critic": {"class_name": "MLPModel", "hidden_dims": [32, 32], "activation": "elu",
+                   "obs_normalization": True},
+    }
+
+
+def test_stock_rsl_rl_ppo_trains_two_iterations():
+    from rsl_rl.runners import OnPolicyRunner
+
+    torch.manual_seed(0)
+    env = make("quadruped", num_envs=16, seed=0)
+    vec = RslRlVecEnv(env, preference=[0.7, 0.3], cost_weights=[0.5, 1.0, 1.0])
+    assert vec.get_observations()["policy"].shape == (16, env.obs_dim + 2)
+    runner = OnPolicyRunner(vec, _ppo_cfg(), log_dir=None, device="cpu")
+    before = [p.detach().clone() for p in runner.alg.actor.parameters()]
+    runner.learn(num_learning_iterations=2, init_at_random_ep_len=True)
+    after = list(runner.alg.actor.parameters())
+    assert runner.current_learning_iteration == 1
+    assert any(not torch.equal(a, b) for a, b in zip(before, after))
+    assert all(torch.isfinite(p).all() for p in after)
+
+
+def test_rsl_rl_reward_is_scalarised():
+    env = make("quadruped", num_envs=4, seed=0, randomize=False)
+    vec = RslRlVecEnv(env, preference=[1.0, 0.0], cost_weights=[0.0, 0.0, 0.0])
+    twin = make("quadruped", num_envs=4, seed=0, randomize=False)
+    twin.reset()
+    _, reward, dones, extras = vec.step(torch.zeros(4, 12))
+    _, obj, cost, term, trunc, _ = twin.step(np.zeros((4, 12), np.float32))
+    np.testing.assert_allclose(reward.numpy(), obj[:, 0], rtol=1e-6)
+    assert extras["time_outs"].dtype == torch.bool and dones.shape == (4,)
+    with pytest.raises(ValueError, match="preference"):
+        RslRlVecEnv(env, preference=[0.5, 0.2])
