@@ -110,12 +110,20 @@ class _BlockFVP:
         return out[0] if single else out
 
 
+_ELEMENTWISE = (nn.ELU, nn.Tanh, nn.ReLU, nn.SiLU, nn.LeakyReLU, nn.Sigmoid, nn.Softplus, nn.GELU, nn.Identity)
+
+
 class GaussianFisher(_BlockFVP):
     """Closed-form Fisher of a diagonal Gaussian policy with state-independent ``log_std`` (UniversalActor).
 
     H v = J^T diag(1/sigma^2) J v_mean / B  (+ 2 v_logstd on the log-std block), exactly the Hessian of
     mean_s sum_a KL(pi_old(.|s,w) || pi_theta(.|s,w)) at theta = theta_old. The actor's parameters are read once
     (theta_old); build a new instance after every parameter change.
+
+    When ``actor.mean_net`` is an ``nn.Sequential`` of Linear layers and elementwise activations (UniversalActor),
+    J v and J^T u are propagated by hand through the recorded layer inputs and activation slopes, K tangents at once
+    as batched matmuls: no autograd graph, no per-vector Python loop, about 4 forward passes' worth of flops per
+    block row. Any other actor goes through torch.func (vmap of jvp / vjp), which is generic but slower.
     """
 
     def __init__(self, actor: nn.Module, obs: torch.Tensor, preference: torch.Tensor, log_std_name: str = "log_std"):
@@ -129,42 +137,120 @@ class GaussianFisher(_BlockFVP):
         self.sizes = [p.numel() for _, p in named]
         self.num_params = sum(self.sizes)
         self.dtype = named[0][1].dtype
-        self.log_std_index = names.index(log_std_name)
-        primals = {n: p.detach() for n, p in named}
-        buffers = {n: b.detach() for n, b in actor.named_buffers()}
+        self.log_std_name = log_std_name
+        log_std = dict(named)[log_std_name].detach()
         self._mean_names = [n for n in names if n != log_std_name]
-        mean_primals = {n: primals[n] for n in self._mean_names}
-        frozen = {log_std_name: primals[log_std_name], **buffers}
+        self._layers = self._mlp_layers(actor)
+        with torch.no_grad():
+            if self._layers is not None:
+                self._record_mlp(actor, obs, preference)
+                mean_shape = (obs.shape[0], self._layers[-1][1].shape[0])
+            else:
+                mean_shape = self._setup_func(actor, obs, preference, dict(named))
+        self.batch_size = mean_shape[0]
+        self._weight = (torch.exp(-2.0 * log_std) / self.batch_size).expand(mean_shape)  # diag(1/sigma^2) / B
+
+    # ----------------------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _mlp_layers(actor: nn.Module) -> list[tuple[str, torch.Tensor, torch.Tensor, nn.Module | None]] | None:
+        """[(prefix, W, b, activation after it or None)] if the mean is cat(normalize(obs), w) -> Sequential MLP."""
+        net = getattr(actor, "mean_net", None)
+        if not isinstance(net, nn.Sequential) or not hasattr(actor, "normalize"):
+            return None
+        modules = list(net.named_children())
+        layers = []
+        i = 0
+        while i < len(modules):
+            name, mod = modules[i]
+            if not isinstance(mod, nn.Linear) or mod.bias is None:
+                return None
+            act = None
+            if i + 1 < len(modules) and not isinstance(modules[i + 1][1], nn.Linear):
+                act = modules[i + 1][1]
+                if not isinstance(act, _ELEMENTWISE):
+                    return None
+                i += 1
+            layers.append((f"mean_net.{name}", mod.weight.detach(), mod.bias.detach(), act))
+            i += 1
+        return layers
+
+    def _record_mlp(self, actor: nn.Module, obs: torch.Tensor, preference: torch.Tensor) -> None:
+        h = torch.cat([actor.normalize(obs), preference], dim=-1)
+        self._inputs: list[torch.Tensor] = []
+        self._slopes: list[torch.Tensor | None] = []
+        for _, weight, bias, act in self._layers:
+            self._inputs.append(h)
+            z = h @ weight.T + bias
+            if act is None:
+                self._slopes.append(None)
+                h = z
+            else:
+                with torch.enable_grad():
+                    zz = z.detach().requires_grad_(True)
+                    out = act(zz)
+                    (slope,) = torch.autograd.grad(out.sum(), zz)
+                self._slopes.append(slope.detach())
+                h = out.detach()
+
+    def _mlp_product(self, tangents: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        # forward mode: d z_l = h_{l-1} dW_l^T + db_l + d h_{l-1} W_l^T,  d h_l = slope_l * d z_l
+        dh = None
+        for (prefix, weight, _, _), h_in, slope in zip(self._layers, self._inputs, self._slopes):
+            dw, db = tangents[prefix + ".weight"], tangents[prefix + ".bias"]
+            dz = torch.einsum("bi,koi->kbo", h_in, dw) + db[:, None, :]
+            if dh is not None:
+                dz = dz + dh @ weight.T
+            dh = dz if slope is None else dz * slope
+        delta = dh * self._weight  # [K, B, A]: diag(1/sigma^2)/B J v
+        # reverse mode: dW_l = delta_l^T h_{l-1}, db_l = sum_b delta_l, delta_{l-1} = (delta_l W_l) * slope_{l-1}
+        out: dict[str, torch.Tensor] = {}
+        for li in range(len(self._layers) - 1, -1, -1):
+            prefix, weight, _, _ = self._layers[li]
+            out[prefix + ".weight"] = torch.einsum("kbo,bi->koi", delta, self._inputs[li])
+            out[prefix + ".bias"] = delta.sum(1)
+            if li > 0:
+                delta = delta @ weight
+                prev_slope = self._slopes[li - 1]
+                if prev_slope is not None:
+                    delta = delta * prev_slope
+        return out
+
+    # ----------------------------------------------------------------------------------------------------------------
+    def _setup_func(self, actor, obs, preference, named) -> tuple[int, int]:
+        frozen = {self.log_std_name: named[self.log_std_name].detach()}
+        frozen.update({n: b.detach() for n, b in actor.named_buffers()})
+        self._mean_primals = {n: named[n].detach() for n in self._mean_names}
 
         def mean_fn(mean_params: dict[str, torch.Tensor]) -> torch.Tensor:
             return functional_call(actor, {**mean_params, **frozen}, (obs, preference))
 
         self._mean_fn = mean_fn
-        self._mean_primals = mean_primals
-        mean, self._vjp_fn = vjp(mean_fn, mean_primals)
-        self.batch_size = mean.shape[0]
-        inv_var = torch.exp(-2.0 * primals[log_std_name])
-        self._weight = (inv_var / self.batch_size).expand_as(mean)  # diag(1/sigma^2) / B per state and action
+        with torch.enable_grad():
+            mean, self._vjp_fn = vjp(mean_fn, self._mean_primals)
+        return tuple(mean.shape)
 
-    def _split(self, block: torch.Tensor) -> dict[str, torch.Tensor]:
-        parts = torch.split(block, self.sizes, dim=1)
-        return {n: part.reshape(block.shape[0], *shape) for n, part, shape in zip(self.names, parts, self.shapes)}
-
-    def _product(self, block: torch.Tensor) -> torch.Tensor:
-        tangents = self._split(block)
-        mean_tangents = {n: tangents[n] for n in self._mean_names}
-
+    def _func_product(self, tangents: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         def jv(t: dict[str, torch.Tensor]) -> torch.Tensor:
             return jvp(self._mean_fn, (self._mean_primals,), (t,))[1]
 
-        jv_block = vmap(jv)(mean_tangents)  # [K, B, A]
+        jv_block = vmap(jv)(tangents)  # [K, B, A]
         (jtu,) = vmap(self._vjp_fn)(jv_block * self._weight)
+        return jtu
+
+    # ----------------------------------------------------------------------------------------------------------------
+    def _product(self, block: torch.Tensor) -> torch.Tensor:
+        k = block.shape[0]
+        parts = torch.split(block, self.sizes, dim=1)
+        tangents = {n: part.reshape(k, *shape) for n, part, shape in zip(self.names, parts, self.shapes)}
+        mean_tangents = {n: tangents[n] for n in self._mean_names}
+        with torch.no_grad():
+            prods = self._mlp_product(mean_tangents) if self._layers is not None else self._func_product(mean_tangents)
         pieces = []
-        for i, name in enumerate(self.names):
-            if i == self.log_std_index:
-                pieces.append(2.0 * tangents[name].reshape(block.shape[0], -1))
+        for name in self.names:
+            if name == self.log_std_name:
+                pieces.append(2.0 * tangents[name].reshape(k, -1))
             else:
-                pieces.append(jtu[name].reshape(block.shape[0], -1))
+                pieces.append(prods[name].reshape(k, -1))
         return torch.cat(pieces, dim=1)
 
 

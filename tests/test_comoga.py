@@ -1,0 +1,385 @@
+"""CoMOGA's step against an independent solve of the primal QP with an explicit SPD H, and COMOGA.md's properties.
+
+The reference never sees the dual, the Gram matrix or the row normalisation: it hands the primal problem of Eq. 5/6
+(x in R^D, explicit H) to scipy's SLSQP and applies the trust-region scaling itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.optimize import linprog, minimize
+
+from legged_cmorl.algo.comoga import aggregate
+
+EPS = 0.01
+DAMP = 0.05
+
+
+def spd(rng: np.random.Generator, d: int) -> np.ndarray:
+    a = rng.normal(size=(d, d))
+    return a @ a.T / d + 0.2 * np.eye(d)
+
+
+def matrix_fvp(h: np.ndarray):
+    ht = torch.tensor(h)
+    return lambda v: v @ ht  # symmetric, so works row-wise on a [K, D] block too (not declared batched)
+
+
+class BatchedMatrixFVP:
+    batched = True
+
+    def __init__(self, h: np.ndarray) -> None:
+        self.h = torch.tensor(h)
+        self.calls: list[tuple[int, ...]] = []
+
+    def __call__(self, v: torch.Tensor) -> torch.Tensor:
+        self.calls.append(tuple(v.shape))
+        return v @ self.h
+
+
+def primal_reference(h, g, b, m, w, eps=EPS):
+    """Eq. 5 (normal) / Eq. 6 (recovery) in the primal with SLSQP, then the shrink onto 1/2 x^T H x <= eps."""
+    d = h.shape[0]
+    hinv = np.linalg.inv(h)
+    e = np.sqrt(2 * eps * np.einsum("id,de,ie->i", g, hinv, g))
+    root = np.sqrt(2 * eps)  # solve for z = x / sqrt(2 eps): the same problem in units where |z| ~ 1
+    cons = []
+    recovery = np.any(m > 0)
+    if not recovery:
+        for i in range(g.shape[0]):
+            cons.append({"type": "ineq", "fun": lambda z, i=i: g[i] @ z - w[i] * e[i] / root, "jac": lambda z, i=i: g[i]})
+    for k in range(b.shape[0]):
+        cons.append({"type": "ineq", "fun": lambda z, k=k: -m[k] / root - b[k] @ z, "jac": lambda z, k=k: -b[k]})
+    res = minimize(
+        lambda z: 0.5 * z @ h @ z, np.zeros(d), jac=lambda z: h @ z, constraints=cons, method="SLSQP",
+        options={"ftol": 1e-13, "maxiter": 1000},
+    )
+    assert res.success, res.message
+    res.x = res.x * root
+    x = res.x
+    kl = 0.5 * x @ h @ x
+    if kl > eps:
+        x = x * np.sqrt(eps / kl)
+    return x, recovery
+
+
+def run(h, g, b, m, w, fvp=None, cg_iters=None):
+    d = h.shape[0]
+    fvp = fvp or matrix_fvp(h - DAMP * np.eye(d))
+    return aggregate(
+        torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor(w), fvp, EPS, cg_iters or 3 * d, DAMP
+    )
+
+
+def instance(seed: int, n: int, mcount: int, d: int, margin_scale: float = 0.05):
+    rng = np.random.default_rng(seed)
+    h = spd(rng, d)
+    g = rng.normal(size=(n, d))
+    b = rng.normal(size=(mcount, d))
+    m = rng.normal(scale=margin_scale, size=mcount)
+    w = rng.dirichlet(np.ones(n))
+    return h, g, b, m, w
+
+
+def linear_feasible(h, g, b, m, w, recovery):
+    """Is the linearised QP feasible? (primal LP, no trust region), to tell which case an instance exercises."""
+    hinv = np.linalg.inv(h)
+    e = np.sqrt(2 * EPS * np.einsum("id,de,ie->i", g, hinv, g))
+    rows, rhs = [], []
+    if not recovery:
+        rows += list(-g)
+        rhs += list(-w * e)
+    rows += list(b)
+    rhs += list(-m)
+    res = linprog(np.zeros(h.shape[0]), A_ub=np.array(rows), b_ub=np.array(rhs), bounds=[(None, None)] * h.shape[0])
+    return res.status == 0
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_matches_primal_reference_on_random_instances(seed):
+    n = 1 + seed % 3
+    mcount = seed % 4
+    d = 5 + seed % 16
+    h, g, b, m, w = instance(seed, n, mcount, d)
+    recovery = bool(np.any(m > 0))
+    if not linear_feasible(h, g, b, m, w, recovery):
+        pytest.skip("infeasible linearisation: covered by the fallback tests")
+    ref, _ = primal_reference(h, g, b, m, w)
+    res = run(h, g, b, m, w)
+    assert res.mode == ("recovery" if recovery else "normal")
+    assert not res.infeasible and res.fallback == "none"
+    np.testing.assert_allclose(res.step.numpy(), ref, atol=2e-5 * max(1.0, np.abs(ref).max()), rtol=1e-3)
+
+
+def test_random_instances_cover_active_inactive_and_recovery():
+    """The parametrised instances above must exercise each case, or the comparison proves less than it seems."""
+    seen = {"active_cost": 0, "inactive_cost": 0, "recovery": 0, "scaled": 0, "unscaled": 0, "infeasible": 0}
+    for seed in range(24):
+        h, g, b, m, w = instance(seed, 1 + seed % 3, seed % 4, 5 + seed % 16)
+        recovery = bool(np.any(m > 0))
+        if not linear_feasible(h, g, b, m, w, recovery):
+            seen["infeasible"] += 1
+            continue
+        res = run(h, g, b, m, w)
+        seen["recovery"] += recovery
+        seen["scaled" if res.scale < 1 else "unscaled"] += 1
+        unscaled_change = res.predicted_cost_change / res.scale
+        if b.shape[0]:
+            active = np.isclose(unscaled_change, -m, atol=1e-6)
+            seen["active_cost"] += int(active.any())
+            seen["inactive_cost"] += int((~active).any())
+    assert all(v > 0 for k, v in seen.items() if k != "infeasible"), seen
+
+
+def test_normal_step_with_active_cost_row_hits_it_exactly():
+    rng = np.random.default_rng(3)
+    d = 10
+    h = spd(rng, d)
+    g = rng.normal(size=(2, d))
+    b = g[:1] + 0.3 * rng.normal(size=(1, d))  # the cost grows with objective 0: the row binds
+    m = np.array([-1e-3])
+    res = run(h, g, b, m, np.array([0.8, 0.2]))
+    ref, _ = primal_reference(h, g, b, m, np.array([0.8, 0.2]))
+    assert res.mode == "normal" and res.cost_multipliers[0] > 0
+    assert res.predicted_cost_change[0] == pytest.approx(1e-3 * res.scale, rel=1e-5)
+    np.testing.assert_allclose(res.step.numpy(), ref, atol=1e-6)
+
+
+def test_batched_fvp_gets_one_block_per_cg_iteration():
+    h, g, b, m, w = instance(5, 3, 2, 12)
+    fvp = BatchedMatrixFVP(h - DAMP * np.eye(12))
+    res = run(h, g, b, m, w, fvp=fvp)
+    plain = run(h, g, b, m, w)
+    np.testing.assert_allclose(res.step.numpy(), plain.step.numpy(), atol=1e-10)
+    assert fvp.calls[0] == (5, 12)  # all N + M right-hand sides together
+    assert len(fvp.calls) == res.cg_iterations + 1  # + the KL measurement of the final step
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# COMOGA.md's four properties
+# --------------------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(8))
+def test_conflict_averse_before_and_after_scaling(seed):
+    rng = np.random.default_rng(100 + seed)
+    d, n = 12, 3
+    h = spd(rng, d)
+    base = rng.normal(size=d)
+    g = base + 0.8 * rng.normal(size=(n, d))  # related but conflicting objectives
+    w = rng.dirichlet(np.ones(n))
+    b = rng.normal(size=(1, d))
+    res = run(h, g, b, np.array([-0.5]), w)
+    assert res.mode == "normal"
+    after = res.predicted_objective_change
+    before = after / res.scale
+    assert np.all(after >= -1e-9) and np.all(before >= -1e-9)
+    if not res.infeasible:  # each objective gets at least its preference share of its own best gain
+        assert np.all(before >= w * res.max_improvement - 1e-7)
+    assert res.kl_quadratic <= EPS * (1 + 1e-9)
+
+
+def test_one_hot_without_conflict_is_the_trpo_step():
+    rng = np.random.default_rng(7)
+    d = 15
+    h = spd(rng, d)
+    g0 = rng.normal(size=d)
+    g1 = h @ rng.normal(size=d)
+    g1 = g1 - (g1 @ np.linalg.solve(h, g0)) / (g0 @ np.linalg.solve(h, g0)) * g0 + 0.2 * g0  # g1^T H^-1 g0 > 0
+    g = np.stack([g0, g1])
+    b = rng.normal(size=(1, d))
+    res = run(h, g, b, np.array([-10.0]), np.array([1.0, 0.0]))  # far from the threshold: the cost row is inactive
+    nat = np.linalg.solve(h, g0)
+    trpo = np.sqrt(2 * EPS / (g0 @ nat)) * nat
+    np.testing.assert_allclose(res.step.numpy(), trpo, rtol=1e-6, atol=1e-9)
+    assert res.kl_quadratic == pytest.approx(EPS, rel=1e-6)
+    assert res.predicted_objective_change[1] > 0
+
+
+def test_one_hot_rows_with_zero_weight_still_forbid_hurting_that_objective():
+    rng = np.random.default_rng(8)
+    d = 10
+    h = spd(rng, d)
+    g0 = rng.normal(size=d)
+    g1 = -0.5 * g0 + 0.5 * rng.normal(size=d)  # conflicts with g0
+    g = np.stack([g0, g1])
+    assert g1 @ np.linalg.solve(h, g0) < 0
+    res = run(h, g, np.zeros((0, d)), np.zeros(0), np.array([1.0, 0.0]))
+    assert res.predicted_objective_change[1] >= -1e-10
+    nat = np.linalg.solve(h, g0)
+    assert not np.allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat)  # so it is not plain TRPO
+
+
+@pytest.mark.parametrize("scales", [(1e3, 1.0, 1.0), (1.0, 1e-4, 7.0), (0.01, 50.0, 1e5)])
+def test_scale_invariance(scales):
+    h, g, b, m, w = instance(11, 3, 2, 14)
+    m = np.array([-0.02, -0.3])
+    res = run(h, g, b, m, w)
+    scaled = run(h, g * np.asarray(scales)[:, None], b, m, w)
+    np.testing.assert_allclose(scaled.step.numpy(), res.step.numpy(), rtol=1e-5, atol=1e-9)
+    assert res.mode == scaled.mode == "normal"
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_recovery_decreases_every_violated_cost(seed):
+    rng = np.random.default_rng(200 + seed)
+    d = 12
+    h = spd(rng, d)
+    g = rng.normal(size=(2, d))
+    b = rng.normal(size=(3, d))
+    m = np.array([0.05, -0.01, 0.2]) * (seed + 1)
+    res = run(h, g, b, m, np.array([0.5, 0.5]))
+    assert res.mode == "recovery"
+    assert np.all(res.predicted_cost_change[m > 0] < 0)
+    assert res.objective_multipliers.tolist() == [0.0, 0.0]  # objectives play no part in recovery
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Infeasible linearisations
+# --------------------------------------------------------------------------------------------------------------------
+def test_recovery_infeasible_uses_min_norm_step_that_decreases_violated_costs():
+    rng = np.random.default_rng(21)
+    d = 10
+    h = spd(rng, d)
+    g = rng.normal(size=(2, d))
+    b0 = rng.normal(size=d)
+    b1 = rng.normal(size=d)
+    b2 = -(b0 + b1)  # a satisfied cost that the others' decrease pushes up by as much
+    b = np.stack([b0, b1, 5 * b2])
+    m = np.array([0.5, 0.4, -1e-4])
+    assert not linear_feasible(h, g, b, m, None, True)
+    res = run(h, g, b, m, np.array([0.5, 0.5]))
+    assert res.mode == "recovery" and res.infeasible and res.fallback == "min_norm_costs"
+    assert np.all(res.predicted_cost_change[:2] < 0)
+    assert res.kl_quadratic == pytest.approx(EPS, rel=1e-6)  # CPO-style: all the way to the region boundary
+    # the direction is the min-norm point of the normalised violated gradients' hull (brute force on the simplex)
+    hinv = np.linalg.inv(h)
+    unit = b[:2] / np.sqrt(np.einsum("id,de,ie->i", b[:2], hinv, b[:2]))[:, None]
+    ts = np.linspace(0, 1, 20001)
+    pts = ts[:, None] * unit[0] + (1 - ts[:, None]) * unit[1]
+    best = pts[np.argmin(np.einsum("td,de,te->t", pts, hinv, pts))]
+    direction = -hinv @ best
+    cos = res.step.numpy() @ h @ direction / np.sqrt((res.step.numpy() @ h @ res.step.numpy()) * (direction @ h @ direction))
+    assert cos > 1 - 1e-6
+
+
+def test_recovery_with_opposed_violated_costs_decreases_total_violation():
+    rng = np.random.default_rng(22)
+    d = 8
+    h = spd(rng, d)
+    b0 = rng.normal(size=d)
+    b = np.stack([b0, -2.0 * b0])  # no direction decreases both
+    m = np.array([0.3, 0.1])
+    res = run(h, rng.normal(size=(1, d)), b, m, np.array([1.0]))
+    assert res.infeasible and res.fallback == "violation_sum"
+    assert m @ res.predicted_cost_change < 0
+
+
+def test_normal_infeasible_relaxes_objective_targets_against_primal_lp():
+    rng = np.random.default_rng(23)
+    d = 9
+    h = spd(rng, d)
+    g = rng.normal(size=(2, d))
+    w = np.array([0.3, 0.7])
+    # Without cost rows the targets are homogeneous (any common ascent direction can be stretched to meet them), so
+    # normal-mode infeasibility needs a cost that grows with both objectives and little slack left.
+    b = 0.5 * (g[0] + g[1])[None]  # exactly dependent: generic rows in D > 3 would always be feasible
+    m = np.array([-0.02])
+    assert not linear_feasible(h, g, b, m, w, False)
+    res = run(h, g, b, m, w)
+    assert res.mode == "normal" and res.infeasible and res.fallback == "relaxed_objectives"
+    # independent t*: max t s.t. g_i^T x >= t w_i e_i, b^T x <= -m, as an LP in x
+    e = np.sqrt(2 * EPS * np.einsum("id,de,ie->i", g, np.linalg.inv(h), g))
+    a_ub = np.vstack([np.c_[-g, (w * e)[:, None]], np.c_[b, np.zeros((1, 1))]])
+    lp = linprog(np.r_[np.zeros(d), -1.0], A_ub=a_ub, b_ub=np.r_[0.0, 0.0, -m], bounds=[(None, None)] * d + [(0, 1)])
+    assert res.relaxation == pytest.approx(lp.x[-1], rel=1e-5)
+    assert 0 < res.relaxation < 1
+    # At t* the summed objective rows meet the cost row, so both objective rows hold with equality: the step is the
+    # min-H-norm solution of g_i^T x = t* w_i e_i (closed form, no solver).
+    target = lp.x[-1] * w * e
+    hinv_g = np.linalg.solve(h, g.T)
+    ref = hinv_g @ np.linalg.solve(g @ hinv_g, target)
+    np.testing.assert_allclose(res.step.numpy(), ref, rtol=1e-4, atol=1e-8)
+    assert np.all(res.predicted_objective_change >= -1e-9)  # still conflict-averse
+
+
+def test_exactly_opposed_objectives_are_pareto_stationary():
+    rng = np.random.default_rng(24)
+    h = spd(rng, 6)
+    g0 = rng.normal(size=6)
+    res = run(h, np.stack([g0, -3 * g0]), np.zeros((0, 6)), np.zeros(0), np.array([0.4, 0.6]))
+    assert res.fallback == "pareto_stationary" and res.infeasible
+    assert float(res.step.abs().max()) == 0.0
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Degenerate and bad input
+# --------------------------------------------------------------------------------------------------------------------
+def test_zero_objective_gradient_is_dropped_and_harmless():
+    rng = np.random.default_rng(30)
+    d = 8
+    h = spd(rng, d)
+    g = np.stack([rng.normal(size=d), np.zeros(d)])
+    res = run(h, g, np.zeros((0, d)), np.zeros(0), np.array([0.5, 0.5]))
+    assert res.dropped_rows == [1] and res.max_improvement[1] == 0
+    nat = np.linalg.solve(h, g[0])
+    expected = 0.5 * np.sqrt(2 * EPS / (g[0] @ nat)) * nat  # one objective, target w_0 e_0: half the TRPO step
+    np.testing.assert_allclose(res.step.numpy(), expected, rtol=1e-6)
+
+
+def test_all_zero_objectives_give_zero_step():
+    h = spd(np.random.default_rng(31), 5)
+    res = run(h, np.zeros((2, 5)), np.zeros((0, 5)), np.zeros(0), np.array([0.5, 0.5]))
+    assert float(res.step.abs().max()) == 0.0 and res.mode == "normal"
+
+
+def test_preference_with_zero_weight_and_single_objective_and_no_constraints():
+    h, g, _, _, _ = instance(32, 1, 0, 7)
+    res = aggregate(torch.tensor(g), None, None, [1.0], matrix_fvp(h - DAMP * np.eye(7)), EPS, 21, DAMP)
+    nat = np.linalg.solve(h, g[0])
+    np.testing.assert_allclose(res.step.numpy(), np.sqrt(2 * EPS / (g[0] @ nat)) * nat, rtol=1e-6)
+    assert res.cost_multipliers.shape == (0,) and res.predicted_cost_change.shape == (0,)
+
+
+def test_violated_cost_with_zero_gradient_is_flagged():
+    h, g, b, _, _ = instance(33, 2, 2, 7)
+    b[1] = 0.0
+    res = run(h, g, b, np.array([-0.1, 0.2]), np.array([0.5, 0.5]))
+    assert res.mode == "recovery" and res.infeasible and 3 in res.dropped_rows
+
+
+@pytest.mark.parametrize(
+    "field,kwargs,match",
+    [
+        ("obj_grads", {"obj_grads": torch.tensor([[np.nan, 0.0, 1.0]])}, "obj_grads"),
+        ("con_grads", {"con_grads": torch.tensor([[0.0, np.inf, 1.0]])}, "con_grads"),
+        ("con_margins", {"con_margins": [np.nan]}, "con_margins"),
+        ("con_margins", {"con_margins": [0.1, 0.2]}, "con_margins: expected 1"),
+        ("preference", {"preference": [0.5, 0.5]}, "preference: expected 1"),
+        ("preference", {"preference": [0.7]}, "simplex"),
+        ("preference", {"preference": [np.nan]}, "preference"),
+        ("con_grads", {"con_grads": torch.ones(1, 4)}, "con_grads: expected D=3"),
+        ("max_kl", {"max_kl": 0.0}, "max_kl"),
+        ("cg_iters", {"cg_iters": 0}, "cg_iters"),
+        ("damping", {"damping": -1.0}, "damping"),
+    ],
+)
+def test_bad_input_names_the_argument(field, kwargs, match):
+    args = {
+        "obj_grads": torch.ones(1, 3),
+        "con_grads": torch.ones(1, 3),
+        "con_margins": [-0.1],
+        "preference": [1.0],
+        "fisher_vp": lambda v: v,
+        "max_kl": 0.01,
+        "cg_iters": 5,
+        "damping": 0.1,
+    }
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        aggregate(**args)
+
+
+def test_off_simplex_two_objectives_and_negative_entry():
+    with pytest.raises(ValueError, match="preference"):
+        aggregate(torch.ones(2, 3), None, None, [1.2, -0.2], lambda v: v, 0.01, 5, 0.1)
