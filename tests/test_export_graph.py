@@ -119,3 +119,14 @@ def test_default_pose_length_is_checked(exported):
     policy, _ = exported
     with pytest.raises(ValueError, match="default_pose"):
         DeployablePolicy(policy.actor, [0.0] * (NU - 1), ACTION_SCALE)
+
+
+def test_bench_export_runs_and_checks_agreement():
+    """The benchmark's figures are not asserted (timing is not a test); that it runs, and cross-checks the three
+    backends against each other, is."""
+    from legged_cmorl.bench.export import run
+
+    result = run(calls=40, rounds=2)
+    assert set(result["latency"]) == {"torch_eager", "torchscript", "onnxruntime"}
+    assert result["calls_per_backend"] == 40
+    assert all(s["median_us"] > 0 and s["p99_us"] >= s["median_us"] for s in result["latency"].values())

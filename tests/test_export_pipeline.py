@@ -272,3 +272,34 @@ def test_no_run_dir_exports_the_shipped_policy_or_says_none_is_shipped(tmp_path,
         assert not out.exists()
     else:
         assert code == 0 and (out / "policy.onnx").is_file()
+
+
+def test_runner_observation_equals_env_on_random_states(exported, env):
+    """Tilted, spinning, off-pose states (far from the upright rollout) with a random command, last action and
+    phase: the runner's observation, built from policy.json, equals the env's."""
+    _, result = exported
+    spec = json.loads(result.files["policy.json"].read_text())
+    build = deploy_sim.ObservationBuilder(spec)
+    sim = make(TASK, num_envs=8, seed=0, randomize=False, resample_commands=False)
+    sim.reset()
+    rng = np.random.default_rng(5)
+    # First a few steps with a known action from standing (nobody falls, so nothing resets), so that last_action
+    # and the gait clock are non-trivial; then jump to the random states (set_state keeps both).
+    actions = rng.uniform(-2, 2, size=(8, env.action_dim)).astype(np.float32)
+    for _ in range(3):
+        assert not sim.step(actions)[3].any()
+    qpos = np.array(sim.qpos)
+    quat = rng.normal(size=(8, 4))
+    qpos[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qpos[:, 7:] += rng.uniform(-0.3, 0.3, size=(8, env.action_dim))
+    qvel = rng.normal(size=(8, sim.model.nv))
+    sim.set_state(qpos, qvel)
+    commands = rng.uniform(-1, 1, size=(8, 3))
+    sim.set_commands(commands)
+    expected = sim.observe()
+    robot = deploy_sim.SimRobot(spec)
+    for i in range(8):
+        robot.data.qpos[:], robot.data.qvel[:] = sim.qpos[i], sim.qvel[i]
+        phase = (3 * sim.control_dt / spec["gait"]["period_s"]) % 1.0
+        obs = build(robot.read(), commands[i], np.clip(actions[i], -10, 10), phase)
+        np.testing.assert_allclose(obs, expected[i], atol=1e-6, rtol=0)
