@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from legged_cmorl.algo.modules import NetworkConfig, build_actor
-from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, CheckpointError, save_checkpoint
 from legged_cmorl.cli import main as cli_main
 from legged_cmorl.envs import make
 from legged_cmorl.evaluate import EvalSubject, RolloutConfig, evaluate, subject_from_run
@@ -171,20 +171,41 @@ def test_bad_input_gets_clear_errors(run_dir: Path, tmp_path: Path, capsys) -> N
         evaluate(subject_from_run(run_dir), grid=1)
 
 
-def test_an_obs_appended_baseline_actor_plugs_in() -> None:
-    """A stock rsl_rl MLP reading [obs, w] (how a PPO-Lagrangian baseline sees the preference) is scored by the
-    same code; its actions really depend on w."""
-    from rsl_rl.modules.mlp import MLP
+PPO_CFG = {
+    "num_steps_per_env": 8, "save_interval": 100, "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+    "algorithm": {"class_name": "PPO", "num_learning_epochs": 1, "num_mini_batches": 2, "learning_rate": 1e-3},
+    "actor": {"class_name": "MLPModel", "hidden_dims": [32, 32], "activation": "elu", "obs_normalization": True,
+              "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
+    "critic": {"class_name": "MLPModel", "hidden_dims": [32, 32], "activation": "elu", "obs_normalization": True},
+}
 
-    from legged_cmorl.evaluate import PreferenceAppendedPolicy
 
-    env = make("quadruped", num_envs=1)
+def test_a_stock_rsl_rl_baseline_checkpoint_is_scored_by_the_same_code(tmp_path: Path) -> None:
+    """An OnPolicyRunner checkpoint trained on the RslRlVecEnv adapter ([obs, w] observations) loads as a
+    subject whose actions equal the runner's own inference policy, and evaluates like any run."""
+    from rsl_rl.runners import OnPolicyRunner
+    from tensordict import TensorDict
+
+    from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
+    from legged_cmorl.evaluate import subject_from_rsl_rl
+
     torch.manual_seed(1)
-    actor = MLP(env.obs_dim + env.num_objectives, env.action_dim, [32, 32])
-    policy = PreferenceAppendedPolicy(actor)
+    vec = RslRlVecEnv(make("quadruped", num_envs=8, seed=0), preference=[0.5, 0.5])
+    runner = OnPolicyRunner(vec, json.loads(json.dumps(PPO_CFG)), log_dir=None, device="cpu")
+    runner.learn(num_learning_iterations=1)  # moves the normaliser and weights off their initial values
+    runner.save(str(tmp_path / "model_1.pt"))
+    reference = runner.get_inference_policy()
+
+    subject = subject_from_rsl_rl(tmp_path / "model_1.pt", PPO_CFG, task="quadruped")
+    env = make("quadruped", num_envs=3, seed=5)
     obs = env.reset()
-    assert not np.allclose(policy(obs, np.array([1.0, 0.0])), policy(obs, np.array([0.0, 1.0])))
-    subject = EvalSubject(policy=policy, task="quadruped", num_objectives=env.num_objectives, algo="ppo-lag")
+    w = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]], dtype=np.float32)
+    with torch.no_grad():
+        expected = reference(TensorDict({"policy": torch.as_tensor(np.concatenate([obs, w], 1))}, batch_size=[3]))
+    np.testing.assert_allclose(subject.policy(obs, w), expected.numpy(), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(subject.policy(obs[:1], w[:1]), subject.policy(obs[:1], w[2:]))  # w reaches the actor
+
     report = evaluate(subject, grid=2, config=RolloutConfig(episodes=1, horizon_s=0.5))
     assert report["subject"]["algo"] == "ppo-lag" and len(report["points"]) == 2
-    assert report["points"][0]["objectives"] != report["points"][1]["objectives"]
+    with pytest.raises(CheckpointError, match="rsl_rl"):
+        subject_from_rsl_rl(tmp_path / "missing.pt", PPO_CFG, task="quadruped")

@@ -11,6 +11,12 @@ deterministic rollouts), `report` (front.json), `plots`, `cli` (`legged-cmorl ev
 
 from legged_cmorl.evaluate.evaluation import evaluate, write_outputs
 from legged_cmorl.evaluate.rollout import RolloutConfig
-from legged_cmorl.evaluate.subjects import EvalSubject, PreferenceAppendedPolicy, subject_from_run
+from legged_cmorl.evaluate.subjects import (
+    EvalSubject,
+    PreferenceAppendedPolicy,
+    subject_from_rsl_rl,
+    subject_from_run,
+)
 
-__all__ = ["evaluate", "write_outputs", "RolloutConfig", "EvalSubject", "PreferenceAppendedPolicy", "subject_from_run"]
+__all__ = ["evaluate", "write_outputs", "RolloutConfig", "EvalSubject", "PreferenceAppendedPolicy", "subject_from_run",
+           "subject_from_rsl_rl"]

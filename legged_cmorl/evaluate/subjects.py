@@ -16,7 +16,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 import torch
 
-from legged_cmorl.checkpoint import resolve_checkpoint
+from legged_cmorl.checkpoint import CheckpointError, resolve_checkpoint
 
 
 class PreferencePolicy(Protocol):
@@ -87,3 +87,51 @@ class PreferenceAppendedPolicy:
         if w_t.shape[0] != obs_t.shape[0]:
             raise ValueError(f"preference: expected {obs_t.shape[0]} rows (one per observation), got {w_t.shape[0]}")
         return self.actor(torch.cat([obs_t, w_t], dim=-1)).detach().cpu().numpy()
+
+
+def subject_from_rsl_rl(
+    checkpoint: str | os.PathLike,
+    train_cfg: dict[str, Any],
+    task: str,
+    task_overrides: dict[str, Any] | None = None,
+    algo: str = "ppo-lag",
+) -> EvalSubject:
+    """A stock rsl_rl `OnPolicyRunner` checkpoint (`model_N.pt`) trained on `legged_cmorl.envs.RslRlVecEnv`.
+
+    rsl_rl rebuilds its actor from the runner's `train_cfg` (the dict it was trained with), so that is needed
+    alongside the file. The actor reads the adapter's observation group "policy" = [obs, w]; its deterministic
+    output (the distribution's mean, observation normaliser included) is what gets evaluated.
+    """
+    import copy
+
+    from rsl_rl.runners import OnPolicyRunner
+    from tensordict import TensorDict
+
+    from legged_cmorl.envs import make
+    from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
+
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such rsl_rl checkpoint file")
+    overrides = dict(task_overrides or {})
+    env = make(task, num_envs=1, **overrides)
+    runner = OnPolicyRunner(RslRlVecEnv(env), copy.deepcopy(train_cfg), log_dir=None, device="cpu")
+    try:
+        loaded = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(loaded, dict) or "actor_state_dict" not in loaded:
+            raise CheckpointError(f"{path}: expected an rsl_rl checkpoint with 'actor_state_dict'")
+        runner.alg.load(loaded, {"actor": True}, strict=True)
+    except CheckpointError:
+        raise
+    except Exception as exc:  # torch raises several types for garbage files and mismatched shapes
+        raise CheckpointError(f"{path}: not loadable as this rsl_rl actor ({type(exc).__name__}: {exc})") from exc
+    model = runner.get_inference_policy()
+
+    def actor(x: torch.Tensor) -> torch.Tensor:
+        return model(TensorDict({"policy": x}, batch_size=[x.shape[0]]))
+
+    return EvalSubject(
+        policy=PreferenceAppendedPolicy(actor), task=task, num_objectives=env.num_objectives,
+        task_overrides=overrides, algo=algo, source=str(path), iteration=int(loaded.get("iter", 0) or 0),
+        run_dir=run_dir_of(path),
+    )
