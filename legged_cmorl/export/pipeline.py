@@ -110,6 +110,11 @@ def _install(tmp: Path, out_dir: Path) -> dict[str, Path]:
             os.fsync(f.fileno())
         os.replace(tmp / name, out_dir / name)
         installed[name] = out_dir / name
+    fd = os.open(out_dir, os.O_RDONLY)  # make the renames themselves durable
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
     return installed
 
 
