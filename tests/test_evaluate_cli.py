@@ -147,10 +147,17 @@ def test_falls_are_absorbing_on_the_real_robot(run_dir: Path) -> None:
 
 
 def test_json_flag_prints_the_document(run_dir: Path, capsys, tmp_path: Path) -> None:
-    assert cli_main(["eval", str(run_dir), *FAST, "--episodes", "1", "--json", "--out", str(tmp_path)]) == 0
+    (run_dir / "config.json").write_text(json.dumps({"comoga": {"gamma": 0.9}}))  # the run's discount is used
+    try:
+        assert cli_main(["eval", str(run_dir), *FAST, "--episodes", "1", "--json", "--out", str(tmp_path)]) == 0
+    finally:
+        (run_dir / "config.json").unlink()
     printed = json.loads(capsys.readouterr().out)
     assert printed == json.loads((tmp_path / "front.json").read_text())
-    assert printed["settings"]["episodes"] == 1
+    assert printed["settings"]["episodes"] == 1 and printed["settings"]["gamma"] == 0.9
+    horizon = printed["settings"]["horizon_steps"]
+    np.testing.assert_allclose(printed["discounted_thresholds"],
+                               np.array(printed["thresholds"]) * sum(0.9**t for t in range(horizon)))
 
 
 def test_bad_input_gets_clear_errors(run_dir: Path, tmp_path: Path, capsys) -> None:

@@ -45,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="episodes per preference, one fixed command each (default 4)")
     parser.add_argument("--horizon", type=float, default=10.0, help="seconds per episode (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the env batch and the command set")
-    parser.add_argument("--gamma", type=float, default=0.99, help="discount of the reported discounted returns")
+    parser.add_argument("--gamma", type=float, default=None,
+                        help="discount of the reported discounted returns (default: the run's, else 0.99)")
     parser.add_argument("--command", type=_command, action="append", default=None, metavar="VX,VY,YAW",
                         help="evaluate this command (repeat once per episode) instead of sampled ones")
     parser.add_argument("--max-envs", type=_int_at_least(1, "envs per batch"), default=1024,
@@ -71,8 +72,9 @@ def main(args: argparse.Namespace) -> int:
         if args.command:
             commands = np.asarray(args.command, dtype=np.float32)
             episodes = len(commands)
+        gamma = args.gamma if args.gamma is not None else (subject.gamma or RolloutConfig.gamma)
         config = RolloutConfig(
-            episodes=episodes, horizon_s=args.horizon, seed=args.seed, gamma=args.gamma, max_envs=args.max_envs,
+            episodes=episodes, horizon_s=args.horizon, seed=args.seed, gamma=gamma, max_envs=args.max_envs,
             env_overrides=domain_randomization_overrides(args.domain_randomization), commands=commands,
         )
         report = evaluate(subject, grid=args.grid, config=config)

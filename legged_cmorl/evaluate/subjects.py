@@ -34,6 +34,7 @@ class EvalSubject:
     source: str = ""  # the checkpoint file, for the record
     iteration: int | None = None
     run_dir: Path | None = None  # the run folder, when there is one; eval/ goes there
+    gamma: float | None = None  # the discount it was trained with, when known (for the discounted returns)
 
     def make_env(self, num_envs: int, seed: int = 0, **overrides: Any):
         """The task's env with the training overrides, then the evaluation's own (which win)."""
@@ -46,6 +47,17 @@ def run_dir_of(checkpoint: Path) -> Path:
     """The run folder of a checkpoint file: RUN_DIR for RUN_DIR/checkpoints/x.pt, else the file's folder."""
     parent = checkpoint.parent
     return parent.parent if parent.name == "checkpoints" else parent
+
+
+def training_gamma(run_dir: Path) -> float | None:
+    """The discount in RUN_DIR/config.json ("comoga": {"gamma"}), or None when there is no readable one."""
+    import json
+
+    try:
+        gamma = json.loads((run_dir / "config.json").read_text())["comoga"]["gamma"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return float(gamma) if isinstance(gamma, (int, float)) and 0.0 < gamma <= 1.0 else None
 
 
 def subject_from_run(path: str | os.PathLike) -> EvalSubject:
@@ -64,6 +76,7 @@ def subject_from_run(path: str | os.PathLike) -> EvalSubject:
         source=str(checkpoint),
         iteration=int(meta["iteration"]),
         run_dir=run_dir_of(checkpoint),
+        gamma=training_gamma(run_dir_of(checkpoint)),
     )
 
 
