@@ -54,7 +54,8 @@ class StateBuffer:
 
 
 def write_video(path: str | os.PathLike, frames: list[np.ndarray], fps: int) -> Path:
-    """Write RGB frames as MP4 (H.264 via imageio-ffmpeg) or GIF, atomically; the suffix picks the format."""
+    """Write RGB frames as MP4 (H.264 via imageio-ffmpeg, full size) or GIF (half size), atomically; the suffix picks
+    the format."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in VIDEO_SUFFIXES:
@@ -69,15 +70,19 @@ def write_video(path: str | os.PathLike, frames: list[np.ndarray], fps: int) -> 
         if suffix == ".mp4":
             out = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, codec="libx264",
                                               pix_fmt_out="yuv420p", macro_block_size=2,
-                                              output_params=["-f", "mp4"])
+                                              output_params=["-f", "mp4", "-preset", "veryfast"])
             out.send(None)
             for frame in frames:
                 out.send(np.ascontiguousarray(frame[:, :, :3], dtype=np.uint8))
             out.close()
         else:
-            images = [Image.fromarray(np.asarray(f[:, :, :3], dtype=np.uint8)) for f in frames]
-            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                           duration=int(round(1000.0 / fps)), loop=0)
+            # Half size and a fast octree palette: full-size median-cut quantisation costs ~0.3 s a frame on a CPU.
+            images = [Image.fromarray(np.asarray(f[::2, ::2, :3], dtype=np.uint8)).quantize(
+                colors=255, method=Image.Quantize.FASTOCTREE) for f in frames]
+            # GIF delays are whole centiseconds: spread the rounding so the total length stays len/fps.
+            ends = np.round(np.arange(1, len(images) + 1) * 100.0 / fps) * 10
+            durations = np.diff(np.concatenate([[0.0], ends])).astype(int).tolist()
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0)
 
     atomic_write_with(path, writer)
     return path
