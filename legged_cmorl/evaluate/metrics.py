@@ -91,10 +91,7 @@ def hypervolume(normalized: np.ndarray) -> float:
         return 0.0
     if np.any(normalized < 0.0) or np.any(normalized > 1.0):
         raise ValueError("normalized: expected values in [0, 1] (normalise and clip with the fixed bounds first)")
-    try:
-        from pymoo.indicators.hv import HV
-    except ImportError as exc:  # an optional dependency: say how to get it
-        raise ImportError("hypervolume needs pymoo: pip install 'legged-cmorl[eval]'") from exc
+    from pymoo.indicators.hv import HV  # imported here: pymoo is slow to import and only HV needs it
     num_objectives = normalized.shape[1]
     return float(HV(ref_point=np.ones(num_objectives))(1.0 - normalized))
 
