@@ -8,7 +8,7 @@ import torch
 
 from legged_cmorl.algo.aggregators import STEP_RULES, cagrad_step, lag_step, ls_step
 from legged_cmorl.algo.comoga import aggregate
-from test_comoga import DAMP, EPS, matrix_fvp, primal_reference, spd
+from test_comoga import DAMP, EPS, matrix_fvp, one_thread, primal_reference, spd  # noqa: F401 (fixture)
 
 
 def args(h, g, b, m, w):
