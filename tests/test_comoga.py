@@ -389,6 +389,37 @@ def test_bad_input_names_the_argument(field, kwargs, match):
         aggregate(**args)
 
 
+def test_nonfinite_fisher_products_are_reported():
+    def bad_fvp(v):
+        return v * float("nan")
+
+    with pytest.raises(ValueError, match="fisher_vp"):
+        aggregate(torch.ones(1, 3), None, None, [1.0], bad_fvp, 0.01, 5, 0.1)
+
+
+def test_duplicate_objective_gradients_take_the_larger_share():
+    """Identical (or positively scaled) rows make the dual degenerate; the primal answer is max(w) of TRPO's step."""
+    rng = np.random.default_rng(40)
+    d = 9
+    h = spd(rng, d)
+    g0 = rng.normal(size=d)
+    nat = np.linalg.solve(h, g0)
+    trpo = np.sqrt(2 * EPS / (g0 @ nat)) * nat
+    for factor in (1.0, 5.0):
+        res = run(h, np.stack([g0, factor * g0]), np.zeros((0, d)), np.zeros(0), np.array([0.3, 0.7]))
+        assert not res.infeasible
+        np.testing.assert_allclose(res.step.numpy(), 0.7 * trpo, rtol=1e-6)
+
+
+def test_many_objectives_and_constraints_match_primal_reference():
+    h, g, b, m, w = instance(41, 5, 8, 20, margin_scale=0.02)
+    m = -np.abs(m)
+    ref, _ = primal_reference(h, g, b, m, w)
+    res = run(h, g, b, m, w)
+    assert res.mode == "normal" and not res.infeasible
+    np.testing.assert_allclose(res.step.numpy(), ref, atol=2e-5 * np.abs(ref).max())
+
+
 def test_off_simplex_two_objectives_and_negative_entry():
     with pytest.raises(ValueError, match="preference"):
         aggregate(torch.ones(2, 3), None, None, [1.2, -0.2], lambda v: v, 0.01, 5, 0.1)

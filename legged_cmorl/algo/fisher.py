@@ -365,5 +365,17 @@ def damped(matvec: Callable[[torch.Tensor], torch.Tensor], damping: float) -> Ca
 def solve_many(
     fisher_vp: FisherVP, rows: torch.Tensor, iters: int, damping: float, rtol: float = 1e-10
 ) -> CGResult:
-    """(H + damping I)^-1 applied to every row of `rows` [K, D] with one batched FVP per CG iteration."""
-    return conjugate_gradient(damped(as_block_fvp(fisher_vp), damping), rows, iters, rtol)
+    """(H + damping I)^-1 applied to every row of `rows` [K, D] with one batched FVP per CG iteration.
+
+    A product with NaN/inf raises (CG would otherwise quietly stop on the NaN curvature and return zeros)."""
+    block_fvp = as_block_fvp(fisher_vp)
+
+    def checked(block: torch.Tensor) -> torch.Tensor:
+        out = block_fvp(block)
+        if out.shape != block.shape:
+            raise ValueError(f"fisher_vp: expected a product of shape {tuple(block.shape)}, got {tuple(out.shape)}")
+        if not bool(torch.isfinite(out).all()):
+            raise ValueError("fisher_vp: the Fisher-vector product gave NaN or inf (is the actor or the batch finite?)")
+        return out
+
+    return conjugate_gradient(damped(checked, damping), rows, iters, rtol)
