@@ -423,3 +423,21 @@ def test_many_objectives_and_constraints_match_primal_reference():
 def test_off_simplex_two_objectives_and_negative_entry():
     with pytest.raises(ValueError, match="preference"):
         aggregate(torch.ones(2, 3), None, None, [1.2, -0.2], lambda v: v, 0.01, 5, 0.1)
+
+
+def test_plan_step_is_a_function_of_the_gram_matrix_alone():
+    """What data-parallel ranks would call after all-reducing: coefficients on H^-1 r_j reproduce aggregate's step."""
+    from legged_cmorl.algo.dual_qp import plan_step
+
+    h, g, b, m, w = instance(50, 2, 2, 11)
+    m = np.array([-0.05, -0.01])
+    rows = np.vstack([g, b])
+    hinv_rows = np.linalg.solve(h, rows.T).T
+    plan = plan_step(rows @ hinv_rows.T, 2, m, w, EPS)
+    step = plan.coefficients @ hinv_rows
+    kl = 0.5 * step @ h @ step
+    assert plan.kl_estimate == pytest.approx(kl, rel=1e-9)
+    step *= min(1.0, np.sqrt(EPS / kl))
+    np.testing.assert_allclose(step, run(h, g, b, m, w).step.numpy(), rtol=1e-6, atol=1e-10)
+    with pytest.raises(ValueError, match="gram"):
+        plan_step(np.eye(3), 2, m, w, EPS)

@@ -50,7 +50,9 @@ class QPPlan:
     """Step coefficients and diagnostics; step = sum_j coefficients[j] * H^-1 r_j (before trust-region scaling)."""
 
     coefficients: np.ndarray  # [K]
-    multipliers: np.ndarray  # [K], the rows' Lagrange multipliers in the original units (>= 0 for the QP solve)
+    # [K] in the original units: the dual solution (Lagrange multipliers) when the QP was solved as posed; on a
+    # fallback path, the step's weights on the rows (not multipliers of any QP).
+    multipliers: np.ndarray
     mode: str  # "normal" | "recovery"
     infeasible: bool
     fallback: str  # "none" | "relaxed_objectives" | "pareto_stationary" | "min_norm_costs" | "violation_sum" | "zero"
