@@ -10,6 +10,7 @@ lives in a client. Three threads touch the app:
 
 from __future__ import annotations
 
+import html
 import threading
 import time
 import traceback
@@ -63,7 +64,6 @@ class ExplorerApp:
         self._rebuild: tuple[int, int] | None = None
         self._stop = threading.Event()
         self._sync = threading.local()  # set while the server itself writes GUI values (no feedback loops)
-        self.status_message = ""
         self.frame_version = 0  # increments whenever a new headless frame reaches the image panel
         self.last_frame: np.ndarray | None = None
         self.loop_error: str | None = None
@@ -105,7 +105,8 @@ class ExplorerApp:
         sim = self.sim
         n = sim.num_objectives
         gui.configure_theme(control_width="large")
-        self.gui_status = gui.add_markdown("**Starting…**")
+        # Fixed height: a status that grows and shrinks would shift every control under the user's pointer.
+        self.gui_status = gui.add_html(self._status_html("Starting…"))
 
         with gui.add_folder("Run"):
             self.gui_run = gui.add_dropdown("Run", tuple(r.name for r in self.runs), initial_value=self.run.name,
@@ -336,17 +337,19 @@ class ExplorerApp:
         return ("<div style='font-size:0.8em'>Constraint cost, mean of last 2 s / threshold (red: violated)"
                 f"<table><tr><th></th>{head}</tr>{''.join(rows)}</table></div>")
 
+    @staticmethod
+    def _status_html(*lines: str) -> str:
+        body = "<br>".join(html.escape(line) for line in lines)
+        return f"<div style='height:5.2em;overflow:hidden;font-size:0.85em;line-height:1.3em'>{body}</div>"
+
     def _status_text(self) -> str:
         sim = self.sim
         state = "paused" if self.paused else f"running at {self.speed:.1f}x"
-        text = f"**{state}** — t = {sim.sim_time:.1f} s, {sim.lanes} robot(s), resets: {sim.resets}"
+        lines = [f"{state} — t = {sim.sim_time:.1f} s, {sim.lanes} robot(s), resets: {sim.resets}"]
         if self.loop_error:
-            text += f"  \n⚠ {self.loop_error}"
-        if sim.events:
-            text += "  \n" + "  \n".join(f"• {e}" for e in list(sim.events)[-3:])
-        if self.status_message:
-            text += f"  \n{self.status_message}"
-        return text
+            lines.append(f"⚠ {self.loop_error}")
+        lines += [f"• {e}" for e in list(sim.events)[-3:]]
+        return self._status_html(*lines[:4])
 
     def _update_plots(self) -> None:
         data, _ = self._objective_plot_data()

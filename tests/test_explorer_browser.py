@@ -1,0 +1,233 @@
+"""The explorer page in a real browser: headless Chromium driven over the DevTools protocol (CDP).
+
+A ~40-line CDP client over `websockets` (a viser dependency) replaces Playwright, which would download its own
+browser. The browser really loads viser's client, sends its camera message, and its clicks go through React and
+Mantine like a user's. The policy is a freshly initialised UniversalActor checkpoint (see test_explorer_app.py); the
+run folder's eval/front.json is hand-written for the test.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from websockets.sync.client import connect
+
+from apps.explorer.app import AppConfig, ExplorerApp
+from apps.explorer.runs import load_runs
+from apps.explorer.untrained import write_untrained_run
+
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run")
+
+
+class Browser:
+    """One headless Chromium with a fresh profile, and a CDP session on its page."""
+
+    def __init__(self, url: str, width: int = 1200, height: int = 850) -> None:
+        exe = shutil.which("chromium") or shutil.which("chromium-browser")
+        if exe is None:
+            pytest.fail("chromium not found: the browser tests need it (apt-get install -y chromium)")
+        self.profile = tempfile.mkdtemp(prefix="explorer-cdp-")
+        self.proc = subprocess.Popen([exe, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}",
+                                      "--remote-debugging-port=0", f"--window-size={width},{height}", url],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        port_file = Path(self.profile) / "DevToolsActivePort"  # Chromium writes the port it picked here
+        deadline = time.time() + 30
+        while not (port_file.is_file() and len(port_file.read_text().split()) >= 2):
+            if time.time() > deadline or self.proc.poll() is not None:
+                self.close()
+                raise RuntimeError("chromium did not open its DevTools port")
+            time.sleep(0.05)
+        port = int(port_file.read_text().split()[0])
+        while True:
+            targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
+            pages = [t for t in targets if t["type"] == "page"]
+            if pages:
+                break
+            time.sleep(0.05)
+        self.ws = connect(pages[0]["webSocketDebuggerUrl"], max_size=64 * 2 ** 20)
+        self._ids = itertools.count(1)
+
+    def call(self, method: str, **params):
+        i = next(self._ids)
+        self.ws.send(json.dumps({"id": i, "method": method, "params": params}))
+        while True:  # skip events until our answer arrives
+            message = json.loads(self.ws.recv(timeout=90))  # software WebGL on a loaded CPU is slow
+            if message.get("id") == i:
+                if "error" in message:
+                    raise RuntimeError(f"{method}: {message['error']}")
+                return message["result"]
+
+    def js(self, expression: str):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"javascript failed: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    def click(self, x: float, y: float) -> None:
+        for kind in ("mousePressed", "mouseReleased"):
+            self.call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
+
+    def screenshot(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"]))
+
+    def wait_for(self, expression: str, timeout: float = 20.0):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            try:
+                value = self.js(expression)
+            except RuntimeError:  # the page is still loading (no document.body yet)
+                value = None
+            if value:
+                return value
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {expression!r}")
+
+    def close(self) -> None:
+        try:
+            self.ws.close()
+        except Exception:
+            pass
+        if self.proc.poll() is None:
+            self.proc.kill()  # a browser that vanishes without goodbye is the harder case for the server
+            self.proc.wait(10)
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+
+# Page helpers (JavaScript): find elements by the labels a user reads.
+FIND_SLIDER = """(label) => {
+  for (const root of document.querySelectorAll('.mantine-Slider-root')) {
+    let p = root;
+    for (let i = 0; i < 8 && p; i++, p = p.parentElement) {
+      if (p.innerText && p.innerText.trim().startsWith(label) && p.querySelector('input')) {
+        root.scrollIntoView({block: 'center'});
+        const r = root.querySelector('.mantine-Slider-track').getBoundingClientRect();
+        return {left: r.left, width: r.width, y: r.top + r.height / 2, input: p.querySelector('input').value};
+      }
+    }
+  }
+  return null;
+}"""
+FIND_BUTTON = """(text) => {
+  const b = Array.from(document.querySelectorAll('button')).find(b => b.innerText.trim() === text);
+  if (!b) return null;
+  b.scrollIntoView({block: 'center'});
+  const r = b.getBoundingClientRect();
+  return {x: r.left + r.width / 2, y: r.top + r.height / 2};
+}"""
+SIDE_VIEW_SRC = """(() => {
+  const img = Array.from(document.querySelectorAll('img')).find(
+      i => i.src.startsWith('blob:') && i.naturalWidth === 640 && i.naturalHeight === 480);
+  return img ? img.src : null;
+})()"""
+
+
+def _slider(browser: Browser, label: str):
+    return browser.js(f"({FIND_SLIDER})({json.dumps(label)})")
+
+
+def _click_button(browser: Browser, text: str, done, attempts: int = 3) -> bool:
+    """Click the button labelled `text` until `done()` holds: a page still loading can move it between the
+    position query and the click (a user would just click again)."""
+    for _ in range(attempts):
+        where = browser.wait_for(f"({FIND_BUTTON})({json.dumps(text)})")
+        browser.click(where["x"], where["y"])
+        if _wait(done, 8.0):
+            return True
+    return False
+
+
+def _wait(predicate, timeout: float = 15.0) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    run_dir = write_untrained_run(tmp_path_factory.mktemp("browser") / "untrained", output_gain=20.0)
+    (run_dir / "eval").mkdir()
+    points = [{"preference": [1 - t, t], "objectives": [0.8 - 0.5 * t * t, 0.3 + 0.5 * t], "costs": [0.1, 0.0, 0.0],
+               "feasible": True, "on_front": True} for t in np.linspace(0, 1, 5)]
+    (run_dir / "eval" / "front.json").write_text(json.dumps({
+        "task": "quadruped", "objective_names": ["velocity_tracking", "energy_efficiency"],
+        "constraint_names": ["foot_contact", "balance", "height"], "thresholds": [0.4, 0.025, 0.025],
+        "objective_bounds": {"min": [0, 0], "max": [1, 1]}, "points": points, "metrics": {"hypervolume": 0.42}}))
+    app = ExplorerApp(load_runs([str(run_dir)]), AppConfig(port=0, lanes=1, render_hz=8.0, scene_hz=15.0)).start()
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="module")
+def browser(app):
+    browser = Browser(app.url)
+    yield browser
+    browser.close()
+
+
+def test_moving_the_trade_off_slider_changes_preference_action_and_frame(app, browser):
+    label = "Trade-off"
+    browser.wait_for(f"({FIND_SLIDER})({json.dumps(label)}) !== null", timeout=40)
+    assert _wait(lambda: app.frame_version >= 2 and len(app.server.get_clients()) == 1, 30)
+    browser.wait_for(f"{SIDE_VIEW_SRC} !== null")
+    w_before = app.sim.preferences[0].copy()
+    np.testing.assert_allclose(w_before, [0.5, 0.5])
+    obs = app.sim.obs[0].copy()
+    action_before = app.sim.action_for(obs, w_before)
+    frame_before, version_before = app.last_frame.copy(), app.frame_version
+    src_before = browser.js(SIDE_VIEW_SRC)
+
+    track = _slider(browser, label)
+    browser.click(track["left"] + 0.8 * track["width"], track["y"])
+
+    assert _wait(lambda: abs(app.sim.preferences[0][1] - 0.8) < 0.03), app.sim.preferences[0]
+    w_after = app.sim.preferences[0].copy()
+    assert w_after.sum() == pytest.approx(1.0)
+    # The page shows the resulting w, and the slider's number box agrees with the server.
+    browser.wait_for(f"document.body.innerText.includes('w = ({w_after[0]:.2f}, {w_after[1]:.2f})')")
+    assert float(_slider(browser, label)["input"]) == pytest.approx(w_after[1], abs=0.011)
+    # Same observation, new preference: the policy acts differently.
+    assert np.abs(app.sim.action_for(obs, w_after) - action_before).max() > 1e-3
+    # New frames keep reaching the image panel in the browser.
+    assert _wait(lambda: app.frame_version >= version_before + 2)
+    assert np.abs(app.last_frame.astype(int) - frame_before.astype(int)).max() > 0
+    browser.wait_for(f"{SIDE_VIEW_SRC} !== {json.dumps(src_before)}")
+    # The front panel marks the point nearest to the new w.
+    assert "5 evaluated preferences" in browser.js("document.body.innerText")
+    browser.screenshot(ARTIFACTS / "explorer_after_slider.png")
+
+
+def test_two_browsers_share_the_session_and_one_leaving_breaks_nothing(app, browser):
+    browser.wait_for(f"({FIND_SLIDER})('Trade-off') !== null", timeout=40)
+    app._set_w(np.array([0.3, 0.7]))
+    second = Browser(app.url)
+    try:
+        second.wait_for("document.body.innerText.includes('w = (0.30, 0.70)')", timeout=40)
+        assert _wait(lambda: len(app.server.get_clients()) == 2, 20)
+        # A preset clicked in the second browser...
+        assert _click_button(second, "corner 0", lambda: np.allclose(app.sim.preferences[0], [1.0, 0.0]))
+        browser.wait_for("document.body.innerText.includes('w = (1.00, 0.00)')")  # ...shows in the first,
+        second.screenshot(ARTIFACTS / "explorer_second_browser.png")
+    finally:
+        second.close()
+    assert _wait(lambda: len(app.server.get_clients()) == 1, 20)
+    t0 = app.sim.sim_time
+    assert _wait(lambda: app.sim.sim_time > t0 + 0.5)  # the loop goes on
+    assert app.loop_error is None
+    # ...and the remaining browser still drives the session.
+    assert _click_button(browser, "centre", lambda: np.allclose(app.sim.preferences[0], [0.5, 0.5]))
