@@ -1,0 +1,28 @@
+"""`legged-cmorl bench qp --json` end to end on a small actor: it runs, prints JSON, and its primal scipy solve agrees
+with the dual once CG has converged (so the benchmark compares two solutions of the same problem)."""
+
+from __future__ import annotations
+
+import json
+
+import torch
+
+from legged_cmorl.cli import main
+
+
+def test_bench_qp_json_small(capsys):
+    before = torch.get_num_threads()
+    try:
+        code = main(["bench", "qp", "--json", "--hidden", "4", "--states", "64", "--repeats", "1",
+                     "--cg-iters", "150", "--threads", "1"])
+    finally:
+        torch.set_num_threads(before)
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["setting"]["N"] == 2 and out["setting"]["M"] == 3
+    for case, mode in (("normal", "normal"), ("recovery", "recovery")):
+        row = out[case]
+        assert row["mode"] == mode and row["qp_status"] == "PIQP_SOLVED"
+        assert row["cg_residual_max"] < 1e-6
+        assert row["step_rel_diff_primal_vs_dual"] < 1e-3
+        assert 0 < row["qp_piqp_s"] <= row["plan_s"] <= row["aggregate_s"]
