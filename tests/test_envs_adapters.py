@@ -76,3 +76,32 @@ def test_rsl_rl_reward_is_scalarised():
     assert extras["time_outs"].dtype == torch.bool and dones.shape == (4,)
     with pytest.raises(ValueError, match="preference"):
         RslRlVecEnv(env, preference=[0.5, 0.2])
+
+
+def test_tasks_cli_lists_objectives_constraints_thresholds(capsys):
+    import json
+
+    from legged_cmorl.cli import main
+
+    assert main(["tasks", "--json"]) == 0
+    tasks = {t["task"]: t for t in json.loads(capsys.readouterr().out)["tasks"]}
+    assert set(tasks) == {"quadruped", "biped"}
+    quad = tasks["quadruped"]
+    assert [o["name"] for o in quad["objectives"]] == ["velocity_tracking", "energy_efficiency"]
+    assert {c["name"]: c["threshold"] for c in quad["constraints"]} == {
+        "foot_contact": 0.4, "balance": 0.025, "height": 0.025}
+    assert main(["tasks"]) == 0 and "foot_contact <= 0.4" in capsys.readouterr().out
+
+
+def test_bench_env_reports_ratios(capsys):
+    import json
+
+    from legged_cmorl.cli import main
+
+    assert main(["bench", "env", "--task", "biped", "--num-envs", "4", "--steps", "2", "--rounds", "1",
+                 "--sync-envs", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("env_steps_per_s", "physics_steps_per_s_limit", "ratio_env_vs_physics_limit",
+                "ratio_env_vs_sync_vector_env"):
+        assert out[key] > 0
+    assert out["sync_vector_env"]["num_envs"] == 2

@@ -1,0 +1,67 @@
+"""`legged-cmorl tasks`: list the tasks with their robot, objectives, constraints and per-step thresholds.
+
+Reads the task configs and robot specs only (no physics is compiled), so it answers instantly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from legged_cmorl.envs.config import TASKS
+from legged_cmorl.envs.terms import CONSTRAINT_NAMES, OBJECTIVE_BOUNDS, OBJECTIVES
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def describe(task: str) -> dict:
+    from legged_cmorl.robots import load_robot
+
+    cfg = TASKS[task]
+    robot = load_robot(cfg.robot)
+    cmd = robot.commands
+    return {
+        "task": task,
+        "robot": robot.name,
+        "joints": len(robot.joint_names),
+        "feet": list(robot.foot_geoms),
+        "control_dt": robot.control_dt,
+        "physics_dt": robot.physics_dt,
+        "episode_length_s": cfg.episode_length_s,
+        "objectives": [{"name": n, "per_step_bounds": list(OBJECTIVE_BOUNDS[n])} for n in cfg.objectives],
+        "optional_objectives": sorted(set(OBJECTIVES) - set(cfg.objectives)),
+        "constraints": [{"name": n, "threshold": robot.thresholds[n]} for n in CONSTRAINT_NAMES],
+        "limits": {"max_tilt_deg": robot.max_tilt_deg, "min_height": robot.min_height,
+                   "fall_height": robot.fall_height},
+        "gait": {"kind": robot.gait.kind, "period_s": robot.gait.period_s, "duty": robot.gait.duty},
+        "commands": {"lin_vel_x": list(cmd.lin_vel_x), "lin_vel_y": list(cmd.lin_vel_y),
+                     "yaw_rate": list(cmd.yaw_rate), "stand_fraction": cmd.stand_fraction},
+        "gymnasium_id": f"legged_cmorl/{task.capitalize()}-v0",
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    tasks = [describe(t) for t in TASKS]
+    if args.json:
+        print(json.dumps({"tasks": tasks}))
+        return 0
+    for t in tasks:
+        print(f"{t['task']}  (robot {t['robot']}, {t['joints']} joints, {t['episode_length_s']:g} s episodes at "
+              f"{1 / t['control_dt']:g} Hz, gymnasium {t['gymnasium_id']})")
+        objs = ", ".join(f"{o['name']} [{o['per_step_bounds'][0]:g}, {o['per_step_bounds'][1]:g}]"
+                         for o in t["objectives"])
+        print(f"  objectives (maximise, per step): {objs}")
+        if t["optional_objectives"]:
+            print(f"    also available via objectives=(...): {', '.join(t['optional_objectives'])}")
+        cons = ", ".join(f"{c['name']} <= {c['threshold']:g}" for c in t["constraints"])
+        print(f"  constraints (mean cost per step): {cons}")
+        lim = t["limits"]
+        print(f"    balance: tilt > {lim['max_tilt_deg']:g} deg, height: base below {lim['min_height']:g} m, "
+              f"foot_contact: {t['gait']['kind']} gait, period {t['gait']['period_s']:g} s, duty "
+              f"{t['gait']['duty']:g}")
+        c = t["commands"]
+        print(f"  commands: vx {c['lin_vel_x']} m/s, vy {c['lin_vel_y']} m/s, yaw {c['yaw_rate']} rad/s, "
+              f"{c['stand_fraction']:.0%} told to stand")
+    return 0
