@@ -281,7 +281,10 @@ def test_recovery_with_opposed_violated_costs_decreases_total_violation():
     m = np.array([0.3, 0.1])
     res = run(h, rng.normal(size=(1, d)), b, m, np.array([1.0]))
     assert res.infeasible and res.fallback == "violation_sum"
-    assert m @ res.predicted_cost_change < 0
+    # it descends 1/2 sum_k (m_k / n_k)^2, the violations in units of the cost's H^-1 gradient norm n_k
+    n2 = np.einsum("id,de,ie->i", b, np.linalg.inv(h), b)
+    assert (m / n2) @ res.predicted_cost_change < 0
+    assert res.kl_quadratic == pytest.approx(EPS, rel=1e-6)
 
 
 def test_normal_infeasible_relaxes_objective_targets_against_primal_lp():
@@ -441,3 +444,42 @@ def test_plan_step_is_a_function_of_the_gram_matrix_alone():
     np.testing.assert_allclose(step, run(h, g, b, m, w).step.numpy(), rtol=1e-6, atol=1e-10)
     with pytest.raises(ValueError, match="gram"):
         plan_step(np.eye(3), 2, m, w, EPS)
+
+
+def _degenerate_instance(seed: int):
+    """Random sizes with zero rows, duplicated or opposed rows and scales from 1e-6 to 1e6."""
+    rng = np.random.default_rng(seed)
+    d, n, mcount = int(rng.integers(2, 15)), int(rng.integers(1, 5)), int(rng.integers(0, 5))
+    h = spd(rng, d)
+    rows = rng.normal(size=(n + mcount, d))
+    for j in range(n + mcount):
+        r = rng.random()
+        if r < 0.1:
+            rows[j] = 0
+        elif r < 0.25:
+            rows[j] = rows[rng.integers(0, n + mcount)] * rng.choice([-1, 1]) * 10 ** rng.uniform(-3, 3)
+        elif r < 0.35:
+            rows[j] *= 10 ** rng.uniform(-6, 6)
+    m = rng.normal(scale=0.1, size=mcount) * (rng.random() < 0.7)
+    w = rng.dirichlet(np.ones(n) * 0.5) if rng.random() < 0.7 else np.eye(n)[rng.integers(n)]
+    return h, rows[:n], rows[n:], m, w
+
+
+def test_invariants_hold_on_degenerate_random_instances():
+    """Whatever path is taken: finite, inside the region; normal steps conflict-averse and safe to first order;
+    recovery steps (as posed or min-norm) decrease every violated cost that has a gradient."""
+    seen = set()
+    for seed in range(150):
+        h, g, b, m, w = _degenerate_instance(seed)
+        res = run(h, g, b, m, w)
+        x = res.step.numpy()
+        seen.add(res.fallback)
+        assert np.all(np.isfinite(x)) and 0.5 * x @ h @ x <= EPS * (1 + 1e-6), seed
+        if res.mode == "normal":
+            tol = 1e-8 * np.linalg.norm(g, axis=1) * np.linalg.norm(x) + 1e-12
+            assert np.all(g @ x >= -tol), seed
+            assert np.all(b @ x <= -m * res.scale + 1e-7 * (1 + np.abs(m))), seed
+        elif res.fallback in ("none", "min_norm_costs"):
+            fixable = (m > 0) & (np.abs(b).sum(1) > 0)
+            assert np.all(b[fixable] @ x < 0), seed
+    assert {"none", "pareto_stationary", "relaxed_objectives", "min_norm_costs"} <= seen, seen

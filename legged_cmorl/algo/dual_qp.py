@@ -28,8 +28,9 @@ LP over the row space):
   t* = 0 means no direction improves every objective: a Pareto-stationary point, zero step ("pareto_stationary").
 * recovery mode: CPO-style. Take the min-norm point of the convex hull of the violated costs' normalised gradients
   (MGDA in the H^-1 metric); its negative decreases every violated cost to first order; step along it to the region
-  boundary ("min_norm_costs"). If that point is zero no direction decreases all violated costs (Gordan), so decrease
-  the margin-weighted total violation instead ("violation_sum").
+  boundary ("min_norm_costs"). If that point is (numerically) zero no direction decreases all violated costs
+  (Gordan), so descend the sum of squared violations, each in units of what the region can change that cost
+  ("violation_sum").
 """
 
 from __future__ import annotations
@@ -270,10 +271,15 @@ def _recovery_fallback(Q: np.ndarray, h: np.ndarray, violated: np.ndarray) -> tu
         return nu, "zero", "PIQP_SOLVED", 0.0, 0
     sub = Q[np.ix_(rows, rows)]
     alpha, status, elapsed, iters = _min_norm_point(sub)
-    sq = float(alpha @ sub @ alpha)
+    along = sub @ alpha  # optimality: along_j >= |point|^2 for every j, i.e. every violated cost decreases
+    sq = float(alpha @ along)
     fallback = "min_norm_costs"
-    if sq <= 1e-10:
-        alpha = -h[rows]  # normalised violations, > 0
+    # The rows are unit vectors, so sq is in [0, 1]. Below 1e-8 (a hull point of norm 1e-4) the solver's own error
+    # decides the direction; and a point that fails the optimality test would not decrease every violated cost.
+    if sq <= 1e-8 or float(np.min(along)) < 0.5 * sq:
+        # -h = m / (n sqrt(2 eps)): each violation in units of what the region can change that cost; this direction
+        # descends 1/2 sum of their squares, which is scale invariant per cost (unlike sum m_k b_k).
+        alpha = -h[rows]
         sq = float(alpha @ sub @ alpha)
         fallback = "violation_sum"
         if sq <= 1e-20:
