@@ -10,7 +10,9 @@ lives in a client. Three threads touch the app:
 
 from __future__ import annotations
 
+import contextlib
 import html
+import sys
 import threading
 import time
 import traceback
@@ -69,8 +71,9 @@ class ExplorerApp:
         self.loop_error: str | None = None
         self.buffer = StateBuffer(self.config.record_seconds, self.config.record_fps)
         self.render_thread = RenderThread(self.config.render_width, self.config.render_height)
-        self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="legged-cmorl explorer",
-                                        verbose=False)
+        with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout stays the caller's
+            self.server = viser.ViserServer(host=self.config.host, port=self.config.port,
+                                            label="legged-cmorl explorer", verbose=False)
         self.server.initial_camera.position = (1.6, -2.2, 1.0)
         self.server.initial_camera.look_at = (0.0, -0.4 * (self.config.lanes - 1), 0.2)
         self.sim = LiveSim(self.run.policy, self.config.lanes, self.config.seed)
@@ -97,14 +100,16 @@ class ExplorerApp:
         if self._thread.is_alive():
             self._thread.join(5.0)
         self.render_thread.close()
-        self.server.stop()
+        with contextlib.redirect_stdout(sys.stderr):
+            self.server.stop()
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
         gui = self.server.gui
         sim = self.sim
         n = sim.num_objectives
-        gui.configure_theme(control_width="large")
+        # No share button: it would tunnel this session to a public URL, and the explorer binds loopback on purpose.
+        gui.configure_theme(control_width="large", show_share_button=False)
         # Fixed height: a status that grows and shrinks would shift every control under the user's pointer.
         self.gui_status = gui.add_html(self._status_html("Starting…"))
 
