@@ -265,7 +265,8 @@ MJCF_CASES = {  # (file, edit, field, expected)
     "MJCF timestep differs": (Q, _sub(r'timestep="0\.005"', 'timestep="0.004"'), "physics_dt", "0.004"),
     "MJCF does not compile": (Q, _sub(r"</worldbody>", "</worldbody><bogus/>"), "scene", "does not compile"),
     "scene without a floor plane": (
-        "scene.xml", _sub(r'<geom name="floor" type="plane" size="0 0 0.05"', '<geom name="floor" type="box" size="5 5 0.05"'),
+        "scene.xml",
+        _sub(r'<geom name="floor" type="plane" size="0 0 0.05"', '<geom name="floor" type="box" size="5 5 0.05"'),
         "scene", "plane"),
 }
 
@@ -322,3 +323,54 @@ def test_robots_dir_override_adds_a_robot_by_adding_a_folder(tmp_path, monkeypat
     assert list_robots() == ["dog"]
     spec = load_robot("dog")
     assert spec.name == "dog" and spec.folder == (tmp_path / "dog").resolve()
+
+
+def _open_loop_trot(m: mujoco.MjModel, spec: RobotSpec, swing: float, seconds: float = 3.0
+                    ) -> tuple[float, float, float]:
+    """A hand-made trot around default_pose (gait reference from robot.toml): swing legs lift the calf and move the
+    thigh forward, stance legs sweep it back. Returns (forward displacement, lowest base height, lowest up-z)."""
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(HOME_KEY).id)
+    home = np.asarray(spec.default_pose)
+    thigh = [spec.joint_names.index(f"{leg}_thigh_joint") for leg in ("FL", "FR", "RL", "RR")]
+    calf = [spec.joint_names.index(f"{leg}_calf_joint") for leg in ("FL", "FR", "RL", "RR")]
+    period, duty, lift = spec.gait.period_s * 0.8, spec.gait.duty, 0.5
+    base = m.body(spec.base_body).id
+    low, up = np.inf, 1.0
+    for k in range(round(seconds / m.opt.timestep)):
+        phases = (k * m.opt.timestep / period + np.asarray(spec.gait.phase_offsets)) % 1.0
+        ctrl = home.copy()
+        for f, ph in enumerate(phases):
+            if ph >= duty:  # swing
+                s = (ph - duty) / (1 - duty)
+                ctrl[calf[f]] -= lift * math.sin(math.pi * s)
+                ctrl[thigh[f]] += swing * math.cos(math.pi * s) - 0.5 * lift * math.sin(math.pi * s)
+            else:  # stance
+                ctrl[thigh[f]] -= swing * math.cos(math.pi * ph / duty)
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(m, d)
+        low, up = min(low, d.xpos[base][2]), min(up, d.xmat[base][8])
+    return float(d.xpos[base][0]), float(low), float(up)
+
+
+def test_quadruped_gains_and_torques_suffice_for_an_open_loop_trot(specs, models):
+    """With kp 40 / 25 Nm a scripted trot moves the robot both ways and keeps it upright above min_height: the
+    actuators have the authority a learned gait needs."""
+    spec, m = specs["quadruped"], models["quadruped"]
+    forward, low, up = _open_loop_trot(m, spec, swing=0.2)
+    backward, low_b, up_b = _open_loop_trot(m, spec, swing=-0.2)
+    assert forward > 0.4 and backward < -0.2, (forward, backward)
+    assert min(low, low_b) > spec.min_height
+    assert min(up, up_b) > math.cos(math.radians(spec.max_tilt_deg))
+
+
+def test_open_loop_trot_check_rejects_softer_gains(specs):
+    """Negative control: at kp 30 the robot sags (stands at ~0.21 m) and the same trot covers ~0.23 m, not ~0.7."""
+    spec = specs["quadruped"]
+    m = compile_model(spec)
+    m.actuator_gainprm[:, 0] = 30.0
+    m.actuator_biasprm[:, 1] = -30.0
+    forward, _, _ = _open_loop_trot(m, spec, swing=0.2)
+    assert forward < 0.4
+    h, _, _ = _stand(m, spec, 2.0)
+    assert abs(h[-1] - spec.nominal_height) > STAND_TOL["quadruped"]
