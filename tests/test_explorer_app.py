@@ -30,8 +30,14 @@ def run_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def app(run_dir):
-    app = ExplorerApp(load_runs([str(run_dir)]), AppConfig(port=0, lanes=1, record_seconds=4.0)).start()
+def other_run(tmp_path_factory):
+    return write_untrained_run(tmp_path_factory.mktemp("explorer") / "other", seed=1, output_gain=20.0)
+
+
+@pytest.fixture(scope="module")
+def app(run_dir, other_run):
+    app = ExplorerApp(load_runs([str(run_dir), str(other_run)]),
+                      AppConfig(port=0, lanes=1, record_seconds=4.0)).start()
     deadline = time.time() + 30
     while (app.sim.sim_time < 2.2 or app.frame_version < 2) and time.time() < deadline:
         time.sleep(0.1)
@@ -173,3 +179,36 @@ def test_untrained_checkpoint_is_a_real_checkpoint(run_dir):
     payload = load_checkpoint(run_dir)
     assert payload["algo"] == "untrained" and payload["iteration"] == 0
     assert isinstance(payload["actor"]["mean_net.0.weight"], torch.Tensor)
+
+
+def test_pause_and_single_steps(app):
+    app.paused = True
+    time.sleep(0.2)
+    t0, steps = app.sim.sim_time, app.sim.steps
+    time.sleep(0.3)
+    assert app.sim.steps == steps  # paused means paused
+    for _ in range(3):
+        app._request_step()
+    assert _wait(lambda: app.sim.steps == steps + 3)
+    time.sleep(0.2)
+    assert app.sim.steps == steps + 3
+    assert app.sim.sim_time == pytest.approx(t0 + 3 * app.sim.control_dt)
+    app.paused = False
+    assert _wait(lambda: app.sim.steps > steps + 10)
+
+
+def test_robots_side_by_side_and_switching_runs(app, other_run):
+    app._set_w(np.array([0.25, 0.75]))
+    app._request_rebuild(0, 3)
+    assert _wait(lambda: app.sim.lanes == 3 and len(app.scene.lanes) == 3 and app.sim.steps > 5)
+    np.testing.assert_allclose(app.sim.preferences[0], [0.25, 0.75])  # robot 1 keeps its preference
+    assert app.sim.qpos().shape[0] == 3
+    version = app.frame_version
+    assert _wait(lambda: app.frame_version >= version + 2)
+    assert app.last_frame.shape == (480, 640, 3)
+    app._request_rebuild(1, 1)  # the second loaded run
+    assert _wait(lambda: app.run.path == other_run and app.sim.lanes == 1 and app.sim.steps > 5)
+    assert app.sim.policy is app.runs[1].policy
+    assert "other" in app.gui_run_info.content
+    app._request_rebuild(0, 1)
+    assert _wait(lambda: app.run_index == 0 and app.sim.steps > 5)
