@@ -5,10 +5,14 @@ The step for each preference group is `legged_cmorl.algo.comoga.aggregate`; this
 states at w_p) and turns its steps into one universal policy by KL distillation.
 
 Choices the paper leaves open, made here **[ours]**:
-- J_C of a group is estimated as the mean per-step cost of its rollout divided by (1 - gamma) (the discounted value
-  of the batch's state distribution). The start-state value of the cost critic was the alternative; with 24-step
-  rollouts almost no sample is a start state and the critic lags the policy, so the batch mean is both less biased
-  and available from the first iteration. Thresholds are per step, so the margin is (mean_cost - d) / (1 - gamma).
+- A termination (a fall) is an absorbing failure state, as in evaluation (`legged_cmorl.evaluate.bounds`): from
+  then on every step scores the objectives' lower bounds (`env.objective_bounds[:, 0]`, else 0) and the cost
+  `fall_cost` (1 = the cost's maximum). So the terminal values are lower / (1 - gamma) and fall_cost / (1 - gamma).
+  Without this, per-step costs reward falling: a reset puts the robot back in a cheap upright state.
+- J_C of a group is the mean, over the group's samples, of the cost lambda-returns (discounted units): the expected
+  discounted cost-to-go from the states the policy visits, with falls counted as absorbing. The plain alternatives
+  fail here: the batch's mean per-step cost / (1 - gamma) ignores falls (see above), and the cost critic at start
+  states sees almost no start state in a 24-step rollout. Thresholds are per step: the margin is J_C - d / (1 - gamma).
 - b_k = E[A_Ck grad log pi] / (1 - gamma) (policy-gradient theorem under the batch's state distribution), so the
   linearised constraint J_C + b^T dtheta <= d is in consistent units. Cost advantages are centred, never scaled: a
   scaled b_k would change the constraint's first-order prediction.
@@ -53,6 +57,7 @@ class GroupData:
     obj_adv: torch.Tensor  # [S, N]
     cost_adv: torch.Tensor  # [S, M]
     mean_costs: torch.Tensor  # [M] per step
+    cost_value: torch.Tensor  # [M] J_C estimate (discounted): mean cost lambda-return of the group
     mean_objectives: torch.Tensor  # [N] per step
 
 
@@ -89,17 +94,71 @@ def gaussian_kl(mean_p: torch.Tensor, log_std_p: torch.Tensor, mean_q: torch.Ten
     return (log_std_q - log_std_p + (var_p + (mean_p - mean_q).square()) / (2 * var_q) - 0.5).sum(-1)
 
 
+class ValueScale:
+    """Per-head affine output scale of a critic, V = mean + std * net(s, w), kept in step with the returns.
+
+    Returns are ~1/(1 - gamma) times the per-step terms (x100 at gamma 0.99), far from a fresh network's outputs;
+    fitting them raw takes thousands of Adam steps on the last bias, during which J_C and the advantages are wrong.
+    So the network predicts normalised values, the statistics follow the returns (an exponential average), and
+    when they move the last layer is rescaled so V itself does not change (PopArt, van Hasselt et al. 2016). The
+    first statistics are the per-step means / (1 - gamma): a stationary guess that is right from iteration one.
+    Per head, so each objective keeps its own scale (scale invariance).
+    """
+
+    def __init__(self, heads: int, rate: float = 0.1) -> None:
+        self.mean = torch.zeros(heads)
+        self.std = torch.ones(heads)
+        self.initialised = False
+        self.rate = rate
+
+    def value(self, critic: MultiHeadCritic) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        return lambda obs_n, w: self.mean + self.std * critic(obs_n, w)
+
+    def initialise(self, per_step: torch.Tensor, gamma: float) -> None:
+        flat = per_step.reshape(-1, per_step.shape[-1])
+        self.mean = flat.mean(0) / (1.0 - gamma)
+        self.std = (flat.std(0) / (1.0 - gamma)).clamp_min(1e-2)
+        self.initialised = True
+
+    @torch.no_grad()
+    def track(self, returns: torch.Tensor, critic: MultiHeadCritic) -> None:
+        flat = returns.reshape(-1, returns.shape[-1])
+        new_mean = (1 - self.rate) * self.mean + self.rate * flat.mean(0)
+        new_std = ((1 - self.rate) * self.std + self.rate * flat.std(0)).clamp_min(1e-2)
+        last = critic.net[-1]
+        last.weight.mul_((self.std / new_std)[:, None])
+        last.bias.copy_((self.std * last.bias + self.mean - new_mean) / new_std)
+        self.mean, self.std = new_mean, new_std
+
+    def normalise(self, returns: torch.Tensor) -> torch.Tensor:
+        return (returns - self.mean) / self.std
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"mean": self.mean.clone(), "std": self.std.clone(), "initialised": self.initialised}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.mean, self.std = state["mean"].clone(), state["std"].clone()
+        self.initialised = bool(state["initialised"])
+
+
 class ComogaUpdater:
     """Owns the optimisers; `update(rollout, preferences, slices)` runs one iteration in place."""
 
     def __init__(self, actor: UniversalActor, reward_critic: MultiHeadCritic, cost_critic: MultiHeadCritic,
                  config: ComogaConfig, thresholds: np.ndarray, generator: torch.Generator,
-                 aggregate_fn: AggregateFn | None = None) -> None:
+                 aggregate_fn: AggregateFn | None = None, objective_floor: np.ndarray | None = None) -> None:
         self.actor, self.reward_critic, self.cost_critic = actor, reward_critic, cost_critic
         self.config = config
         self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
+        num_objectives = actor.num_objectives
+        floor = np.zeros(num_objectives) if objective_floor is None else np.asarray(objective_floor, np.float64)
+        scale = 1.0 / (1.0 - config.gamma)
+        self.terminal_objective_values = torch.as_tensor(floor * scale, dtype=torch.float32)
+        self.terminal_cost_values = torch.full((len(self.thresholds),), config.fall_cost * scale)
         self.generator = generator
         self.aggregate_fn = aggregate_fn
+        self.reward_scale = ValueScale(num_objectives)
+        self.cost_scale = ValueScale(len(self.thresholds))
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
         self.critic_optimizer = torch.optim.Adam(
             list(reward_critic.parameters()) + list(cost_critic.parameters()), lr=config.critic_lr)
@@ -107,11 +166,14 @@ class ComogaUpdater:
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:
         return {"actor_optimizer": self.actor_optimizer.state_dict(),
-                "critic_optimizer": self.critic_optimizer.state_dict()}
+                "critic_optimizer": self.critic_optimizer.state_dict(),
+                "reward_scale": self.reward_scale.state_dict(), "cost_scale": self.cost_scale.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.reward_scale.load_state_dict(state["reward_scale"])
+        self.cost_scale.load_state_dict(state["cost_scale"])
 
     # ---------------------------------------------------------------- pieces
     @torch.no_grad()
@@ -119,10 +181,15 @@ class ComogaUpdater:
         """GAE per objective head and per constraint head (time-outs bootstrapped from the final observation)."""
         c = self.config
         normalize = self.actor.normalize
-        v_r, nv_r = bootstrap_values(self.reward_critic, normalize, rollout)
-        v_c, nv_c = bootstrap_values(self.cost_critic, normalize, rollout)
-        adv_r, ret_r = gae(rollout.objectives, v_r, nv_r, rollout.terminated, rollout.truncated, c.gamma, c.lam)
-        adv_c, ret_c = gae(rollout.costs, v_c, nv_c, rollout.terminated, rollout.truncated, c.gamma, c.lam)
+        if not self.reward_scale.initialised:
+            self.reward_scale.initialise(rollout.objectives, c.gamma)
+            self.cost_scale.initialise(rollout.costs, c.gamma)
+        v_r, nv_r = bootstrap_values(self.reward_scale.value(self.reward_critic), normalize, rollout)
+        v_c, nv_c = bootstrap_values(self.cost_scale.value(self.cost_critic), normalize, rollout)
+        adv_r, ret_r = gae(rollout.objectives, v_r, nv_r, rollout.terminated, rollout.truncated, c.gamma, c.lam,
+                           self.terminal_objective_values)
+        adv_c, ret_c = gae(rollout.costs, v_c, nv_c, rollout.terminated, rollout.truncated, c.gamma, c.lam,
+                           self.terminal_cost_values[: rollout.costs.shape[-1]])
         return {"adv_r": adv_r, "ret_r": ret_r, "adv_c": adv_c, "ret_c": ret_c, "v_r": v_r, "v_c": v_c}
 
     def group_data(self, rollout: Rollout, adv: dict[str, torch.Tensor], part: slice,
@@ -140,6 +207,7 @@ class ComogaUpdater:
             actions=rollout.actions[:, part].reshape(-1, rollout.actions.shape[-1]),
             obj_adv=obj_adv, cost_adv=cost_adv,
             mean_costs=rollout.costs[:, part].reshape(-1, rollout.costs.shape[-1]).mean(0),
+            cost_value=adv["ret_c"][:, part].reshape(-1, adv["ret_c"].shape[-1]).mean(0),
             mean_objectives=rollout.objectives[:, part].reshape(-1, rollout.objectives.shape[-1]).mean(0),
         )
 
@@ -183,16 +251,17 @@ class ComogaUpdater:
         return mean, new["log_std"].expand_as(mean).clone()
 
     def fit_critics(self, rollout: Rollout, adv: dict[str, torch.Tensor]) -> dict[str, float]:
-        """MSE to GAE returns; each head's error divided by its return variance so no objective's scale dominates."""
+        """MSE to GAE returns in each head's normalised units (`ValueScale`), so no objective's scale dominates."""
         c = self.config
         steps, envs = rollout.num_steps, rollout.num_envs
         with torch.no_grad():
             obs_n = self.actor.normalize(rollout.obs[:steps].reshape(steps * envs, -1))
         w = rollout.preferences.repeat(steps, 1)
-        ret_r = adv["ret_r"].reshape(steps * envs, -1)
-        ret_c = adv["ret_c"].reshape(steps * envs, -1)
-        inv_r = 1.0 / ret_r.var(0).clamp_min(1e-3)
-        inv_c = 1.0 / ret_c.var(0).clamp_min(1e-3)
+        self.reward_scale.track(adv["ret_r"], self.reward_critic)
+        self.cost_scale.track(adv["ret_c"], self.cost_critic)
+        ret_r_raw = adv["ret_r"].reshape(steps * envs, -1)
+        ret_r = self.reward_scale.normalise(ret_r_raw)
+        ret_c = self.cost_scale.normalise(adv["ret_c"].reshape(steps * envs, -1))
         total = steps * envs
         losses = []
         for _ in range(c.critic_epochs):
@@ -200,7 +269,7 @@ class ComogaUpdater:
             for idx in perm.chunk(c.critic_minibatches):
                 err_r = (self.reward_critic(obs_n[idx], w[idx]) - ret_r[idx]).square().mean(0)
                 err_c = (self.cost_critic(obs_n[idx], w[idx]) - ret_c[idx]).square().mean(0)
-                loss = (err_r * inv_r).sum() + (err_c * inv_c).sum()
+                loss = err_r.sum() + err_c.sum()
                 self.critic_optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(list(self.reward_critic.parameters()) + list(self.cost_critic.parameters()),
@@ -232,6 +301,9 @@ class ComogaUpdater:
             old_mean = self.actor.mean_from_normalized(obs_n, w)
             old_log_std = self.actor.log_std.detach().clone()
         params = flat_params(self.actor)
+        if c.distill_fresh_optimizer:
+            # fresh moments every iteration: the fit starts at theta_old without momentum from earlier targets
+            self.actor_optimizer = torch.optim.Adam(params, lr=c.distill_lr)
         for _ in range(c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for idx in perm.chunk(c.distill_minibatches):
@@ -269,7 +341,7 @@ class ComogaUpdater:
             tm.gradients += time.perf_counter() - t0
             t0 = time.perf_counter()
             fvp = make_fisher_vp(self.actor, self.fisher_states(group), group.preference)
-            margins = (group.mean_costs - self.thresholds) / (1.0 - c.gamma)
+            margins = group.cost_value - self.thresholds / (1.0 - c.gamma)
             res = aggregate(g, b, margins, group.preference, fvp, max_kl=c.max_kl, cg_iters=c.cg_iters,
                             damping=c.damping)
             elapsed = time.perf_counter() - t0
@@ -307,6 +379,9 @@ class ComogaUpdater:
             if key.startswith(("cg_residual", "qp_solve_time", "kl_quadratic")):
                 m[f"step/{key}_max"] = float(np.max(vals))
         m["trust_region"] = c.max_kl
+        cost_values = torch.stack([g.cost_value for g in groups]).mean(0)
+        for k, value in enumerate(cost_values.tolist()):
+            m[f"cost_estimate/{k}"] = value
         return result
 
 

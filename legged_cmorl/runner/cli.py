@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+# Idle OpenMP workers sleep instead of spinning: the physics thread pool shares the same cores (set before torch loads).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides

@@ -25,7 +25,9 @@ class RunConfig:
     iterations: int = 800
     steps_per_env: int = 24
     save_interval: int = 50
-    torch_threads: int = 2
+    # 1 by default: with the env's physics threads and other processes on two cores, a second OpenMP thread spins
+    # and made the update 5-20x slower in measurements (docs/training.md)
+    torch_threads: int = 1
     # env overrides passed to `legged_cmorl.envs.make(task, **env_overrides)`
     env_overrides: dict = field(default_factory=dict)
 
@@ -36,21 +38,27 @@ class ComogaConfig:
 
     gamma: float = 0.99
     lam: float = 0.95
+    # per-step cost of the absorbing state a termination (fall) leads to; 1 = every cost's maximum, as evaluation
+    fall_cost: float = 1.0
     # preference groups per update, and how their preferences are drawn: "dirichlet" (paper's best) or "hybrid"
     # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3)
-    num_groups: int = 8
+    num_groups: int = 4
     preference_sampling: str = "dirichlet"
     dirichlet_alpha: float = 1.0
+    # train on these preferences only (cycled over the groups) instead of sampling, e.g. [[1, 0]] for a
+    # single-objective run; each must have one weight per objective and lie on the simplex
+    fixed_preferences: list[list[float]] = field(default_factory=list)
     # local region 1/2 dtheta^T H dtheta <= max_kl
     max_kl: float = 0.01
     cg_iters: int = 10
     damping: float = 0.05
     # fraction of each group's states used for Fisher-vector products (TRPO-style subsampling; gradients use all)
-    fisher_fraction: float = 0.25
+    fisher_fraction: float = 0.1
     # distillation of the P targets into the universal policy: Adam from theta_old
     distill_epochs: int = 5
     distill_minibatches: int = 4
     distill_lr: float = 1e-3
+    distill_fresh_optimizer: bool = False
     # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
     critic_epochs: int = 5
     critic_minibatches: int = 4
@@ -148,7 +156,7 @@ def _coerce(value: Any, kind: Any, name: str) -> Any:
         pass
     else:
         return value
-    raise ConfigError(f"{name}: expected {getattr(kind, '__name__', str(kind))}, got {value!r}")
+    raise ConfigError(f"{name}: expected {kind.__name__ if isinstance(kind, type) else kind}, got {value!r}")
 
 
 def _set_field(obj: Any, section: str, key: str, value: Any) -> None:
@@ -200,6 +208,7 @@ def validate(config: TrainConfig) -> None:
         (run.algo in ("comoga",), "run.algo", "'comoga' (baselines are not built yet)", run.algo),
         (0.0 < c.gamma < 1.0, "comoga.gamma", "a number in (0, 1)", c.gamma),
         (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
+        (c.fall_cost >= 0.0, "comoga.fall_cost", "a number >= 0", c.fall_cost),
         (1 <= c.num_groups <= run.num_envs, "comoga.num_groups", f"an integer in [1, run.num_envs={run.num_envs}]",
          c.num_groups),
         (c.preference_sampling in ("dirichlet", "hybrid"), "comoga.preference_sampling", "'dirichlet' or 'hybrid'",

@@ -18,6 +18,7 @@ from legged_cmorl.algo.comoga_update import AggregateFn, ComogaUpdater, group_sl
 from legged_cmorl.algo.modules import MultiHeadCritic, build_actor
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, CheckpointError
+from legged_cmorl.policy import validate_preference
 from legged_cmorl.runner.config import TrainConfig
 
 
@@ -54,11 +55,20 @@ class Trainer:
                                            act)
         self.generator = torch.Generator().manual_seed(run.seed + 1)
         self.np_rng = np.random.default_rng(run.seed + 2)
+        bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
+        floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.updater = ComogaUpdater(self.actor, self.reward_critic, self.cost_critic, c,
-                                     env.constraint_thresholds, self.generator, aggregate_fn)
+                                     env.constraint_thresholds, self.generator, aggregate_fn, floor)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints)
         self.slices = group_slices(env.num_envs, c.num_groups)
+        self.fixed_preferences = None
+        if c.fixed_preferences:
+            try:
+                fixed = validate_preference(np.asarray(c.fixed_preferences, dtype=np.float32), self.num_objectives)
+            except ValueError as exc:
+                raise ValueError(f"comoga.fixed_preferences: {exc} (objectives: {list(env.objective_names)})") from exc
+            self.fixed_preferences = fixed[np.arange(len(self.slices)) % len(fixed)]
         self.iteration = 0
         self.obs = np.asarray(env.reset(), dtype=np.float32)
         self.episode_length = np.zeros(env.num_envs, dtype=np.int64)
@@ -119,8 +129,11 @@ class Trainer:
     def train_iteration(self) -> dict[str, float]:
         c, run = self.config.comoga, self.config.run
         t_start = time.perf_counter()
-        preferences = sample_preferences(self.np_rng, len(self.slices), self.num_objectives,
-                                         c.preference_sampling, c.dirichlet_alpha)
+        if self.fixed_preferences is not None:
+            preferences = self.fixed_preferences
+        else:
+            preferences = sample_preferences(self.np_rng, len(self.slices), self.num_objectives,
+                                             c.preference_sampling, c.dirichlet_alpha)
         rollout, stats = self.collect(preferences)
         t_rollout = time.perf_counter() - t_start
         result = self.updater.update(rollout, torch.as_tensor(preferences), self.slices)

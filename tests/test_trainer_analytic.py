@@ -1,0 +1,62 @@
+"""The trainer, unchanged, learns the constrained-Pareto front of the analytic problem in tests/analytic_env.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from analytic_env import COST_THRESHOLD, AnalyticEnv, front_point, objectives_of
+from legged_cmorl.runner.config import TrainConfig, apply_overrides
+from legged_cmorl.runner.trainer import Trainer
+
+GRID = np.linspace(0.0, 1.0, 6)
+FRONT_X = np.linspace(-1.0, 1.0, 2001)
+FRONT_RANGE = 4.0  # each objective spans 4 along the front (x from -1 to 1)
+
+
+def analytic_config(*overrides: str) -> TrainConfig:
+    """Small networks and batch; gamma 0.9 because 5-step episodes make a 100-step horizon's values slow to learn.
+    Hybrid preference sampling so the simplex's vertices (w one-hot), where the grid's ends are, are trained too."""
+    config = TrainConfig()
+    apply_overrides(config, [
+        "run.task=analytic", "run.num_envs=128", "run.steps_per_env=10", "run.iterations=40",
+        "comoga.num_groups=4", "comoga.fisher_fraction=0.25", "comoga.max_kl=0.03", "comoga.gamma=0.9",
+        "comoga.preference_sampling=hybrid",
+        "network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]", *overrides,
+    ])
+    return config
+
+
+def train_analytic(config: TrainConfig, scales=(1.0, 1.0)) -> tuple[Trainer, dict]:
+    torch.set_num_threads(1)
+    env = AnalyticEnv(config.run.num_envs, seed=config.run.seed, scales=scales)
+    trainer = Trainer(config, env)
+    for _ in range(config.run.iterations):
+        metrics = trainer.train_iteration()
+    return trainer, metrics
+
+
+def policy_actions(trainer: Trainer) -> np.ndarray:
+    """Deterministic actions a(w) [len(GRID), 2] for w = (x, 1 - x); the context input is a distractor."""
+    w = torch.tensor(np.stack([GRID, 1 - GRID], 1), dtype=torch.float32)
+    with torch.no_grad():
+        return trainer.actor(torch.zeros(len(GRID), 2), w).numpy()
+
+
+@pytest.mark.parametrize("scales", [(1.0, 1.0), (1.0, 30.0)], ids=["equal-scales", "objective-2-x30"])
+def test_universal_policy_reaches_the_constrained_pareto_front(scales):
+    trainer, metrics = train_analytic(analytic_config(), scales)
+    actions = policy_actions(trainer)
+    x, y = actions[:, 0], actions[:, 1]
+    # Feasible: every preference's action respects a_y <= 0.5 up to the estimator's noise (~0.03 per group).
+    assert np.all(y <= COST_THRESHOLD + 0.06), y
+    # Near the true front: distance in objective space, each objective divided by its range along the front.
+    points = objectives_of(actions, scales) / np.array(scales) / FRONT_RANGE
+    front = front_point(FRONT_X) / FRONT_RANGE
+    gaps = np.min(np.linalg.norm(points[:, None, :] - front[None], axis=-1), axis=1)
+    assert np.all(gaps < 0.1), gaps
+    # The preference sweeps the front: more weight on objective 1 moves a_x towards its target (1, 1).
+    assert np.all(np.diff(x) > 0), x
+    assert x[0] < -0.8 and x[-1] > 0.8, x
+    assert metrics["costs/height"] <= COST_THRESHOLD + 0.06
