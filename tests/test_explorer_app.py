@@ -115,7 +115,8 @@ def test_preference_change_reaches_the_policy(app):
     assert np.abs(after - before).max() > 1e-3
 
 
-def test_physics_blow_up_resets_the_robot_and_says_so(app):
+def test_physics_blow_up_resets_the_robot_and_says_so(app, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to ./MUJOCO_LOG.TXT
     t0 = app.sim.sim_time
     with app.sim.lock:
         qpos, qvel = app.sim.env.qpos.copy(), app.sim.env.qvel.copy()
@@ -161,6 +162,9 @@ def test_startup_errors_name_the_problem(capsys, tmp_path, run_dir):
     (bad_front / "eval" / "front.json").write_text("[1, 2")
     rc, err = _main(capsys, str(bad_front))
     assert rc == 2 and "front.json: not a readable JSON front" in err
+    biped = write_untrained_run(tmp_path / "biped", task="biped")
+    rc, err = _main(capsys, str(run_dir), str(biped))
+    assert rc == 2 and "explore runs of one task at a time" in err
 
 
 def test_no_run_dir_and_nothing_shipped_is_a_clear_error(capsys):

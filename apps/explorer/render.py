@@ -40,7 +40,7 @@ class RenderThread:
         self.width, self.height, self.fast = width, height, fast
         self._jobs: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="explorer-render", daemon=True)
-        self._renderers: dict[int, tuple[mujoco.MjModel, mujoco.Renderer, list[mujoco.MjData]]] = {}
+        self._renderers: dict[int, tuple] = {}  # id(model) -> (model, render copy, Renderer, [MjData])
         self.frames_rendered = 0
         self._perturb = mujoco.MjvPerturb()
         self.track_body = 1  # the body the camera follows: the first one after the world (a robot's base)
@@ -84,17 +84,20 @@ class RenderThread:
                 future.set_result(fn(self))
             except BaseException as exc:  # handed to the caller, never kills the thread
                 future.set_exception(exc)
-        for _, renderer, _ in self._renderers.values():
-            renderer.close()
+        for entry in self._renderers.values():
+            entry[2].close()
         self._renderers.clear()
 
     def _renderer_for(self, model: mujoco.MjModel, lanes: int) -> tuple[mujoco.MjModel, mujoco.Renderer,
                                                                         list[mujoco.MjData]]:
-        key = id(model)
-        entry = self._renderers.get(key)
-        if entry is None or len(entry[2]) < lanes or entry[0] is None:
+        # Keyed by id(model) while holding `model` itself, so the id cannot be reused by another model meanwhile.
+        entry = self._renderers.get(id(model))
+        if entry is None or entry[0] is not model or len(entry[3]) < lanes:
             if entry is not None:
-                entry[1].close()
+                entry[2].close()
+            while len(self._renderers) >= 2:  # the app renders one model at a time; drop the oldest
+                oldest = next(iter(self._renderers))
+                self._renderers.pop(oldest)[2].close()
             render_model = copy.deepcopy(model)  # visual settings only; the simulation's model stays untouched
             if self.fast:
                 render_model.vis.quality.offsamples = 0
@@ -102,9 +105,9 @@ class RenderThread:
             if self.fast:
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            entry = (render_model, renderer, [mujoco.MjData(render_model) for _ in range(max(lanes, 3))])
-            self._renderers[key] = entry
-        return entry
+            entry = (model, render_model, renderer, [mujoco.MjData(render_model) for _ in range(max(lanes, 3))])
+            self._renderers[id(model)] = entry
+        return entry[1], entry[2], entry[3]
 
     def _render_now(self, model: mujoco.MjModel, qpos: np.ndarray, offsets: np.ndarray,
                     cam: SideCamera) -> np.ndarray:

@@ -122,6 +122,12 @@ def load_run(path: str | os.PathLike | None, known_tasks: list[str] | None = Non
 
 def load_runs(paths: list[str] | None, known_tasks: list[str] | None = None) -> list[LoadedRun]:
     runs = [load_run(p, known_tasks) for p in (paths or [None])]
+    first = runs[0]
+    for run in runs[1:]:  # one page, one set of sliders and command ranges: the runs must share the task
+        if run.task != first.task or run.policy.meta["objective_names"] != first.policy.meta["objective_names"]:
+            raise ExplorerError(f"{run.path}: task: expected {first.task!r} with objectives "
+                                f"{first.policy.meta['objective_names']} like {first.path}, got {run.task!r} with "
+                                f"{run.policy.meta['objective_names']}; explore runs of one task at a time")
     names = [r.name for r in runs]
     for i, run in enumerate(runs):  # two runs called "latest" still need different menu entries
         if names.count(run.name) > 1:
