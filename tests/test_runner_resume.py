@@ -1,0 +1,140 @@
+"""Run folders: exact resume, clean stop, and the refusals that must leave a folder untouched."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import pytest
+import torch
+
+from analytic_env import AnalyticEnv
+from legged_cmorl.checkpoint import CheckpointError, load_checkpoint
+from legged_cmorl.policy import load_policy
+from legged_cmorl.runner.config import TrainConfig, apply_overrides
+from legged_cmorl.runner.logger import read_metrics
+from legged_cmorl.runner.session import RunDirError, Session
+
+
+def small_config(iterations: int = 4, **env) -> TrainConfig:
+    config = TrainConfig()
+    apply_overrides(config, [
+        "run.task=analytic", "run.num_envs=16", "run.steps_per_env=6", f"run.iterations={iterations}",
+        "run.save_interval=2", "comoga.num_groups=2", "comoga.distill_epochs=2", "comoga.critic_epochs=2",
+        "network.actor_hidden=[16]", "network.critic_hidden=[16]",
+    ])
+    return config
+
+
+def analytic_factory(episode_steps: int = 5):
+    return lambda config, seed: AnalyticEnv(config.run.num_envs, seed=seed, episode_steps=episode_steps)
+
+
+def _numbers(rows):
+    """Metrics that must repeat exactly (timings do not)."""
+    return [{k: v for k, v in row.items() if "time" not in k and not k.startswith("perf/")} for row in rows]
+
+
+def test_resume_continues_bit_identically(tmp_path):
+    full = Session.new(small_config(4), tmp_path / "full", env_factory=analytic_factory())
+    full.run(progress=False)
+
+    part = Session.new(small_config(2), tmp_path / "part", env_factory=analytic_factory())
+    part.run(progress=False)
+    resumed = Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
+    assert resumed.exact_resume and resumed.resumed_from == 2
+    resumed.run(progress=False)
+
+    a = load_checkpoint(tmp_path / "full")
+    b = load_checkpoint(tmp_path / "part")
+    assert a["iteration"] == b["iteration"] == 4
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    for key, value in a["trainer_state"]["reward_critic"].items():
+        assert torch.equal(value, b["trainer_state"]["reward_critic"][key]), key
+    assert _numbers(read_metrics(tmp_path / "full")) == _numbers(read_metrics(tmp_path / "part"))
+    assert json.loads((tmp_path / "part" / "config.json").read_text())["run"]["iterations"] == 4
+    assert sorted(p.name for p in (tmp_path / "part" / "checkpoints").iterdir()) == [
+        "iter_000002.pt", "iter_000004.pt", "latest.pt"]
+    policy = load_policy(tmp_path / "part")  # the checkpoint is a policy file for evaluation/export too
+    assert policy.meta["task"] == "analytic" and policy.num_objectives == 2
+
+
+def test_resume_drops_metrics_logged_after_the_checkpoint(tmp_path):
+    session = Session.new(small_config(3), tmp_path / "run", env_factory=analytic_factory())
+    session.run(progress=False)  # checkpoints at 2 and 3; pretend iteration 3's checkpoint never got written
+    (tmp_path / "run" / "checkpoints" / "iter_000003.pt").unlink()
+    os.replace(tmp_path / "run" / "checkpoints" / "iter_000002.pt", tmp_path / "run" / "checkpoints" / "latest.pt")
+    resumed = Session.resume(tmp_path / "run", env_factory=analytic_factory())
+    assert resumed.resumed_from == 2
+    resumed.run(progress=False)
+    assert [row["iteration"] for row in read_metrics(tmp_path / "run")] == [1, 2, 3]
+
+
+def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path):
+    session = Session.new(small_config(50), tmp_path / "run", env_factory=analytic_factory())
+
+    def interrupt(metrics):
+        if metrics["iteration"] == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    reached = session.run(progress=False, on_iteration=interrupt)
+    assert session.interrupted and reached == 3
+    assert load_checkpoint(tmp_path / "run")["iteration"] == 3
+    assert Session.resume(tmp_path / "run", env_factory=analytic_factory()).resumed_from == 3
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_occupied_run_folder_is_refused_and_left_alone(tmp_path):
+    Session.new(small_config(1), tmp_path / "run", env_factory=analytic_factory()).run(progress=False)
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    with pytest.raises(RunDirError, match="already holds a run.*--resume.*--force"):
+        Session.new(small_config(1), tmp_path / "run", env_factory=analytic_factory())
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    assert before == after
+    # --force replaces it
+    Session.new(small_config(1), tmp_path / "run", force=True, env_factory=analytic_factory()).run(progress=False)
+    assert [row["iteration"] for row in read_metrics(tmp_path / "run")] == [1]
+
+
+def test_corrupt_or_mismatched_checkpoints_are_refused(tmp_path):
+    Session.new(small_config(2), tmp_path / "run", env_factory=analytic_factory()).run(progress=False)
+    latest = tmp_path / "run" / "checkpoints" / "latest.pt"
+    good = latest.read_bytes()
+
+    class ThreeObjectives(AnalyticEnv):
+        objective_names = ("a", "b", "c")
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.num_objectives = 3
+
+    with pytest.raises(CheckpointError, match="num_objectives: expected 3"):
+        Session.resume(tmp_path / "run", env_factory=lambda c, s: ThreeObjectives(c.run.num_envs, seed=s))
+
+    class OtherTask(AnalyticEnv):
+        task = "other"
+
+    with pytest.raises(CheckpointError, match="task: expected 'other'"):
+        Session.resume(tmp_path / "run", env_factory=lambda c, s: OtherTask(c.run.num_envs, seed=s))
+
+    latest.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        Session.resume(tmp_path / "run", env_factory=analytic_factory())
+    assert latest.read_bytes() == good[: len(good) // 2]  # nothing rewritten on refusal
+
+    (tmp_path / "run" / "config.json").write_text("{not json")
+    with pytest.raises(ValueError, match="config.json"):
+        Session.resume(tmp_path / "run", env_factory=analytic_factory())
+    with pytest.raises(RunDirError, match="not a run folder"):
+        Session.resume(tmp_path / "nothing", env_factory=analytic_factory())
+
+
+def test_fixed_preferences_are_validated_against_the_env(tmp_path):
+    for bad, match in (("[[1.0,0.0,0.0]]", "expected length 2"), ("[[0.7,0.7]]", "simplex")):
+        config = small_config(1)
+        apply_overrides(config, [f"comoga.fixed_preferences={bad}"])
+        with pytest.raises(ValueError, match=f"comoga.fixed_preferences.*{match}"):
+            Session.new(config, tmp_path / "run", env_factory=analytic_factory())
+        assert not (tmp_path / "run").exists()
