@@ -145,8 +145,8 @@ def test_energy_matches_hand_stepped_mjdata():
     assert info["power"][0] > 1.0  # random actions do work
 
 
-def _rollout(seed, steps=30):
-    env = make("quadruped", num_envs=6, seed=seed, episode_length_s=0.3)
+def _rollout(seed, steps=30, threads=2):
+    env = make("quadruped", num_envs=6, seed=seed, episode_length_s=0.3, num_threads=threads)
     obs = [env.reset()]
     rng = np.random.default_rng(123)
     out = []
@@ -158,7 +158,7 @@ def _rollout(seed, steps=30):
 
 def test_same_seed_identical_different_seed_differs():
     a, env = _rollout(7)
-    b, _ = _rollout(7)
+    b, _ = _rollout(7, threads=1)  # the batch is bit-identical at any thread count
     c, _ = _rollout(8)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
