@@ -246,3 +246,30 @@ def test_objective_set_is_configurable_and_unknown_task_fails():
         make("hexapod", 1)
     with pytest.raises(ValueError, match="valid keys"):
         make("quadruped", 1, frictoin_range=(0.5, 1.0))
+
+
+def test_observation_terms_follow_documented_formulas():
+    from scipy.spatial.transform import Rotation
+
+    env = make("biped", num_envs=1, seed=0, **EXACT)
+    env.reset()
+    env.set_commands([0.5, 0.0, -0.2])
+    rot = Rotation.from_euler("xyz", [20, -10, 45], degrees=True)
+    qpos = env.qpos.copy()
+    qpos[0, 3:7] = np.roll(rot.as_quat(), 1)  # scipy (x, y, z, w) -> MuJoCo (w, x, y, z)
+    qpos[0, env._qadr] = env.default_pose + 0.1
+    qvel = np.zeros((1, env.model.nv))
+    qvel[0, 3:6] = [0.4, -0.8, 1.2]
+    qvel[0, env._vadr] = 2.0
+    env.set_state(qpos, qvel)
+    obs = env.observe()[0]
+    t = {term.name: obs[term.start:term.stop] / np.array(term.scale) for term in env.obs_layout}
+    np.testing.assert_allclose(t["base_ang_vel"], [0.4, -0.8, 1.2], rtol=1e-6)
+    np.testing.assert_allclose(t["projected_gravity"], rot.inv().apply([0, 0, -1.0]), atol=1e-6)
+    np.testing.assert_allclose(t["command"], [0.5, 0.0, -0.2], atol=1e-6)
+    np.testing.assert_allclose(t["joint_pos"], 0.1, atol=1e-6)
+    np.testing.assert_allclose(t["joint_vel"], 2.0, rtol=1e-6)
+    np.testing.assert_allclose(t["last_action"], 0.0)
+    np.testing.assert_allclose(t["gait_phase"], [0.0, 1.0], atol=1e-7)  # t = 0 at an episode's start
+    assert [term.name for term in env.obs_layout] == ["base_ang_vel", "projected_gravity", "command", "joint_pos",
+                                                      "joint_vel", "last_action", "gait_phase"]
