@@ -7,9 +7,9 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ def subject_from_baseline_run(path: str | os.PathLike):
     if checkpoint is None:
         raise CheckpointError(f"{run_dir}: no rsl_rl checkpoint (rsl_rl/model_<it>.pt) yet")
     run = data["run"]
-    with contextlib.redirect_stdout(sys.stderr):  # rsl_rl prints the models it builds
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the models it builds; keep stdout clean
         subject = subject_from_rsl_rl(checkpoint, data["rsl_rl"], task=run["task"],
                                       task_overrides=dict(run.get("env_overrides") or {}), algo=run["algo"])
     subject.run_dir = run_dir

@@ -1,0 +1,288 @@
+"""`legged-cmorl bench learn`: every method trained on the same env-step budget, scored by the same evaluation.
+
+    legged-cmorl bench learn --task quadruped --budget 2000000 --seeds 3 --algos comoga,ls,lag,cagrad-lag,ppo-lag --json
+
+Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
+and, from the budget, the same number of iterations): ppo-lag through `legged_cmorl.baselines.train_ppo_lag` in
+this process; comoga / ls / lag / cagrad-lag through the project's trainer, `legged_cmorl.cli.main(["train", ...])`
+in a subprocess, so a method the trainer does not accept yet fails visibly (its error is in the table) instead of
+being skipped. Every run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid,
+commands and horizon, and RUN_DIR/eval/ is written as `legged-cmorl eval` would.
+
+Per method, mean and std (sample, over the seeds that finished) of: hypervolume, sparsity, expected utility, own
+utility, worst constraint violation over the grid (max over points and constraints of cost - threshold, per step,
+0 when every point is feasible), feasible fraction, training wall time. Ratios are against ppo-lag measured in the
+same process (the field's default baseline). Writes OUT/learn.json, OUT/learn.md and OUT/learning_curves.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from legged_cmorl.io import atomic_write_text
+
+ALGOS = ("comoga", "ls", "lag", "cagrad-lag", "ppo-lag")
+BASELINE = "ppo-lag"
+METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "feasible_fraction",
+           "fall_rate", "wall_time_s")
+
+
+def _algos(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in ALGOS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list from {', '.join(ALGOS)}, got {text!r}")
+    return list(dict.fromkeys(names))
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="quadruped", help="task (default quadruped)")
+    parser.add_argument("--budget", type=_positive, required=True, metavar="ENV_STEPS",
+                        help="env steps per run (rounded up to whole iterations of num_envs x steps_per_env)")
+    parser.add_argument("--seeds", type=_positive, default=3, help="seeds per method: 0..S-1 (default 3)")
+    parser.add_argument("--algos", type=_algos, default=list(ALGOS), help=f"methods (default {','.join(ALGOS)})")
+    parser.add_argument("--num-envs", type=_positive, default=512, help="parallel envs of every method (default 512)")
+    parser.add_argument("--steps-per-env", type=_positive, default=24, help="rollout steps per iteration (default 24)")
+    parser.add_argument("--grid", type=int, default=None, help="evaluation preference points per simplex edge")
+    parser.add_argument("--episodes", type=_positive, default=4, help="evaluation episodes per preference (default 4)")
+    parser.add_argument("--horizon", type=float, default=10.0, help="evaluation seconds per episode (default 10)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/bench-learn-<time>)")
+    parser.add_argument("--force", action="store_true", help="replace runs already in OUT/runs")
+    parser.add_argument("--json", action="store_true", help="print the result document as JSON")
+
+
+# ------------------------------------------------------------------------------------------------------ training
+def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
+                      run_dir: Path, force: bool) -> dict[str, Any]:
+    argv = ["train", "--task", task, "--algo", algo, "--iterations", str(iterations), "--num-envs", str(num_envs),
+            "--seed", str(seed), "--run-dir", str(run_dir), "--no-progress", "--set", f"run.steps_per_env={steps}"]
+    if force:
+        argv.append("--force")
+    code = "import sys; from legged_cmorl.cli import main; sys.exit(main(sys.argv[1:]))"
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        lines = [ln for ln in (proc.stderr or proc.stdout).strip().splitlines() if ln.strip()]
+        return {"status": "failed", "returncode": proc.returncode, "process_wall_s": wall,
+                "error": lines[-1] if lines else f"exit status {proc.returncode}",
+                "command": "legged-cmorl " + " ".join(argv)}
+    wall_train = wall
+    try:  # the trainer's own per-iteration times exclude the subprocess's imports and env construction
+        from legged_cmorl.baselines.curves import load_curve
+
+        times = load_curve(run_dir).get("time/iteration")
+        if times is not None and len(times) and np.all(np.isfinite(times)):
+            wall_train = float(np.sum(times))
+    except (OSError, ValueError):
+        pass
+    return {"status": "ok", "process_wall_s": wall, "wall_time_s": wall_train}
+
+
+def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
+                   force: bool) -> dict[str, Any]:
+    from legged_cmorl.baselines import train_ppo_lag
+
+    start = time.perf_counter()
+    try:
+        summary = train_ppo_lag(task, iterations=iterations, num_envs=num_envs, seed=seed, run_dir=run_dir,
+                                overrides=[f"run.steps_per_env={steps}"], force=force, console=None)
+    except Exception as exc:  # reported in the table like a failed subprocess
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                "process_wall_s": time.perf_counter() - start}
+    return {"status": "ok", "process_wall_s": time.perf_counter() - start, "wall_time_s": summary["wall_time_s"]}
+
+
+# ------------------------------------------------------------------------------------------------------ evaluation
+def _subject(run_dir: Path):
+    from legged_cmorl.baselines import is_baseline_run, subject_from_baseline_run
+    from legged_cmorl.evaluate import subject_from_run
+
+    return subject_from_baseline_run(run_dir) if is_baseline_run(run_dir) else subject_from_run(run_dir)
+
+
+def worst_violation(report: dict[str, Any]) -> float:
+    """max over grid points and constraints of (cost - threshold), per step, floored at 0."""
+    d = np.asarray(report["thresholds"], dtype=np.float64)
+    costs = np.asarray([p["costs"] for p in report["points"]], dtype=np.float64).reshape(-1, d.shape[0])
+    return float(max(0.0, np.max(costs - d[None]))) if costs.size else 0.0
+
+
+def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) -> dict[str, Any]:
+    import contextlib
+
+    from legged_cmorl.evaluate import RolloutConfig, evaluate, write_outputs
+
+    with contextlib.redirect_stdout(sys.stderr):
+        subject = _subject(run_dir)
+        config = RolloutConfig(episodes=episodes, horizon_s=horizon, seed=0, gamma=subject.gamma or 0.99)
+        start = time.perf_counter()
+        report = evaluate(subject, grid=grid, config=config)
+        write_outputs(report, run_dir / "eval")
+    m = report["metrics"]
+    return {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
+            "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
+            "worst_violation": worst_violation(report), "feasible_fraction": m.get("feasible_fraction"),
+            "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"),
+            "eval_wall_s": time.perf_counter() - start, "report": report}
+
+
+# ------------------------------------------------------------------------------------------------------ summary
+def _stats(values: list[Any]) -> tuple[float | None, float | None, int]:
+    nums = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(float(v))]
+    if not nums:
+        return None, None, 0
+    return float(np.mean(nums)), (float(np.std(nums, ddof=1)) if len(nums) > 1 else None), len(nums)
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in runs if r["status"] == "ok"]
+    out: dict[str, Any] = {"seeds_ok": len(ok), "seeds": len(runs), "mean": {}, "std": {}, "n": {}}
+    for key in METRICS:
+        mean, std, n = _stats([r.get(key) for r in ok])
+        out["mean"][key], out["std"][key], out["n"][key] = mean, std, n
+    failed = [r for r in runs if r["status"] != "ok"]
+    out["status"] = "ok" if not failed else ("failed" if not ok else "partial")
+    if failed:
+        out["error"] = failed[0].get("error", failed[0]["status"])
+    return out
+
+
+def ratios(methods: dict[str, dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    base = methods.get(BASELINE)
+    if base is None or base["status"] == "failed":
+        return {}
+    out = {}
+    for name, m in methods.items():
+        row = {}
+        for key in ("hypervolume", "expected_utility", "wall_time_s"):
+            a, b = m["mean"].get(key), base["mean"].get(key)
+            row[key] = (a / b) if (a is not None and b not in (None, 0.0)) else None
+        out[name] = row
+    return out
+
+
+def _cell(mean: float | None, std: float | None, digits: int = 3) -> str:
+    if mean is None:
+        return "-"
+    return f"{mean:.{digits}f}" + (f" ± {std:.{digits}f}" if std is not None else "")
+
+
+def markdown_table(doc: dict[str, Any]) -> str:
+    lines = [f"# bench learn: {doc['task']}, {doc['env_steps_per_run']} env steps per run "
+             f"({doc['iterations']} iterations of {doc['num_envs']} envs x {doc['steps_per_env']} steps), "
+             f"seeds {doc['seeds']}", "",
+             "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | feasible | train wall time (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, m in doc["methods"].items():
+        mean, std = m["mean"], m["std"]
+        status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
+        if m["status"] != "ok":
+            status += f": {m.get('error', '')}".replace("|", "/")
+        lines.append(f"| {name} | {status} | {_cell(mean['hypervolume'], std['hypervolume'])} | "
+                     f"{_cell(mean['sparsity'], std['sparsity'], 4)} | "
+                     f"{_cell(mean['expected_utility'], std['expected_utility'])} | "
+                     f"{_cell(mean['worst_violation'], std['worst_violation'])} | "
+                     f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
+                     f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
+    e = doc["eval"]
+    lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} episodes per preference, {e['horizon_s']} s horizon; "
+              f"mean ± sample std over the seeds that finished. Worst violation: max over grid points and "
+              f"constraints of cost - threshold per step (0: all feasible)."]
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------------ main
+def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
+                  out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
+                  force: bool = False, log=sys.stderr) -> dict[str, Any]:
+    from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
+    from legged_cmorl.envs import make
+
+    probe = make(task, num_envs=1)  # unknown task: ValueError listing the known ones, before anything trains
+    per_iteration = num_envs * steps_per_env
+    iterations = max(1, math.ceil(budget / per_iteration))
+    out.mkdir(parents=True, exist_ok=True)
+    methods: dict[str, dict[str, Any]] = {}
+    curves: dict[str, list[dict[str, np.ndarray]]] = {}
+    total_start = time.perf_counter()
+    for algo in algos:
+        runs = []
+        for seed in range(seeds):
+            run_dir = out / "runs" / f"{algo}-seed{seed}"
+            print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
+                  flush=True)
+            train = (_train_ppo_lag if algo == BASELINE else
+                     lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
+                                                             run_dir, force)
+            row = {"seed": seed, "run_dir": str(run_dir), **train}
+            if train["status"] == "ok":
+                try:
+                    result = _evaluate(run_dir, grid, episodes, horizon)
+                    result.pop("report")
+                    row.update(result)
+                    curves.setdefault(algo, []).append(load_curve(run_dir))
+                except Exception as exc:
+                    row.update(status="eval failed", error=f"{type(exc).__name__}: {exc}")
+            else:
+                print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
+            runs.append(row)
+            if train["status"] != "ok" and algo != BASELINE and train.get("returncode") == 2:
+                # the trainer rejected the method itself (a usage error): other seeds would fail the same way
+                runs += [{"seed": s, "status": "failed", "error": row["error"], "skipped_after_usage_error": True}
+                         for s in range(seed + 1, seeds)]
+                break
+        methods[algo] = {**summarise(runs), "runs": runs}
+    doc: dict[str, Any] = {
+        "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
+        "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
+        "seeds": list(range(seeds)), "algos": algos,
+        "eval": {"grid": grid, "episodes": episodes, "horizon_s": horizon},
+        "methods": methods, "baseline": BASELINE, "ratios_vs_baseline": ratios(methods),
+        "total_wall_s": time.perf_counter() - total_start,
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
+    }
+    png = out / "learning_curves.png"
+    plot_learning_curves(curves, probe.objective_names, probe.constraint_names, probe.constraint_thresholds, png,
+                         title=f"{task}: mean ± std over seeds, {num_envs} envs x {steps_per_env} steps/iteration")
+    doc["outputs"] = {"json": str(out / "learn.json"), "markdown": str(out / "learn.md"), "curves_png": str(png)}
+    atomic_write_text(out / "learn.md", markdown_table(doc))
+    atomic_write_text(out / "learn.json", json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
+def main(args: argparse.Namespace) -> int:
+    out = args.out if args.out is not None else Path("runs") / f"bench-learn-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        doc = run_benchmark(args.task, args.budget, args.seeds, args.algos, args.num_envs, args.steps_per_env, out,
+                            grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force)
+    except ValueError as exc:
+        print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        print(markdown_table(doc))
+        print("wrote " + ", ".join(doc["outputs"].values()))
+    return 0
