@@ -1,0 +1,184 @@
+"""PPO-Lagrangian baseline: the multiplier rule, the per-env preference wrapper, and a real 2-iteration run that the
+evaluation scores."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from legged_cmorl.baselines import BaselineConfigError, PpoLagConfig, is_baseline_run, subject_from_baseline_run
+from legged_cmorl.baselines.config import apply_overrides, rsl_rl_train_cfg
+from legged_cmorl.baselines.multipliers import LagrangeMultipliers
+from legged_cmorl.baselines.ppo_lag import latest_checkpoint, train_ppo_lag
+from legged_cmorl.baselines.preference_env import PreferenceLagrangianVecEnv
+from legged_cmorl.checkpoint import CheckpointError
+from legged_cmorl.envs import make
+
+
+# ------------------------------------------------------------------------------------------------ multipliers
+def test_multiplier_update_follows_its_definition() -> None:
+    d = np.array([0.4, 0.025, 0.025])
+    lam = LagrangeMultipliers(d, lr=0.5, initial=0.1)
+    costs = np.array([0.6, 0.0, 0.025])  # violated, satisfied, exactly at the threshold
+    new = lam.update(costs)
+    np.testing.assert_allclose(new, [0.1 + 0.5 * 0.2, 0.1 - 0.5 * 0.025, 0.1], rtol=1e-12)
+    assert new[0] > 0.1 and new[1] < 0.1  # rises when the cost exceeds its threshold, falls when below
+    for _ in range(20):  # a satisfied constraint's multiplier is projected onto 0, never below
+        lam.update(costs)
+    assert lam.values[1] == 0.0 and lam.values[0] == pytest.approx(0.1 + 21 * 0.5 * 0.2)
+    assert lam.values[2] == pytest.approx(0.1)
+    # brute force: the projection of the unconstrained ascent step onto [0, inf) is the closest point of that set
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        lam = LagrangeMultipliers(d, lr=float(rng.uniform(0.01, 2)), values=rng.uniform(0, 1, 3))
+        c = rng.uniform(0, 1, 3)
+        raw = lam.values + lam.lr * (c - d)
+        candidates = np.linspace(0, 3, 30001)
+        best = candidates[np.argmin(np.abs(candidates[None] - raw[:, None]), axis=1)]
+        np.testing.assert_allclose(lam.update(c), best, atol=1e-4)
+
+
+def test_multiplier_bad_input_names_the_field() -> None:
+    with pytest.raises(ValueError, match="multiplier_lr"):
+        LagrangeMultipliers(np.zeros(3), lr=0.0)
+    with pytest.raises(ValueError, match="multiplier_init"):
+        LagrangeMultipliers(np.zeros(3), initial=-1.0)
+    with pytest.raises(ValueError, match="mean_costs"):
+        LagrangeMultipliers(np.zeros(3)).update([0.1, 0.2])
+
+
+# ------------------------------------------------------------------------------------------------ the wrapper
+def _pair(num_envs: int, **overrides):
+    """The wrapped env and an identical twin stepped alongside it, to check rewards independently."""
+    kw = dict(randomize=False, **overrides)
+    return make("quadruped", num_envs=num_envs, seed=3, **kw), make("quadruped", num_envs=num_envs, seed=3, **kw)
+
+
+def test_per_env_preferences_lie_on_the_simplex_appear_in_obs_and_are_resampled_at_episode_start() -> None:
+    env, twin = _pair(64, episode_length_s=0.1)  # 5 steps per episode
+    lam = LagrangeMultipliers(env.constraint_thresholds, lr=0.1, values=[0.3, 0.2, 0.1])
+    vec = PreferenceLagrangianVecEnv(env, lam, steps_per_iteration=1000, seed=7)
+    w = vec.preferences
+    assert w.shape == (64, 2) and np.all(w >= 0) and np.allclose(w.sum(1), 1, atol=1e-6)
+    assert len(np.unique(w[:, 0])) == 64  # one preference per env, not a shared one
+    assert abs(w[:, 0].mean() - 0.5) < 0.1 and w[:, 0].std() == pytest.approx(1 / np.sqrt(12), abs=0.06)  # U[0,1]
+    obs = vec.get_observations()["policy"].numpy()
+    assert obs.shape == (64, env.obs_dim + 2)
+    np.testing.assert_array_equal(obs[:, -2:], w)
+    np.testing.assert_array_equal(obs[:, : env.obs_dim], twin.reset())
+
+    rng = np.random.default_rng(0)
+    ended = np.zeros(64, dtype=int)
+    for step in range(7):
+        actions = rng.normal(0, 0.3, (64, 12)).astype(np.float32)
+        if step == 1:
+            actions[5] = np.nan  # rejected action: env 5 terminates (a failure, not a time-out)
+        before = vec.preferences
+        obs_t, reward, dones, extras = vec.step(torch.from_numpy(actions))
+        t_obs, t_obj, t_cost, t_term, t_trunc, _ = twin.step(actions)
+        done = t_term | t_trunc
+        ended += done
+        np.testing.assert_array_equal(dones.numpy().astype(bool), done)
+        np.testing.assert_array_equal(extras["time_outs"].numpy(), t_trunc)
+        fall = 0.99 / 0.01 * 1.0 * 0.6 * (t_term & ~t_trunc)
+        expected = (t_obj * before).sum(1) - t_cost @ np.array([0.3, 0.2, 0.1]) - fall
+        np.testing.assert_allclose(reward.numpy(), expected, rtol=1e-5, atol=1e-5)
+        after = vec.preferences
+        np.testing.assert_array_equal(after[~done], before[~done])  # mid-episode: the same w
+        assert np.all(np.any(after[done] != before[done], axis=1))  # episode start: a fresh draw
+        assert np.all(after >= 0) and np.allclose(after.sum(1), 1, atol=1e-6)
+        obs = obs_t["policy"].numpy()
+        np.testing.assert_array_equal(obs[:, -2:], after)  # the new episode's first obs carries its new w
+        np.testing.assert_array_equal(obs[:, : env.obs_dim], t_obs)
+        if step == 1:
+            assert done[5] and t_term[5] and not t_trunc[5] and reward[5] < -50  # the absorbing fall penalty
+    # every env timed out at step 5, except env 5: failed at step 2, then timed out 5 steps later
+    np.testing.assert_array_equal(ended, 1 + (np.arange(64) == 5))
+
+
+def test_the_wrapper_updates_the_multipliers_once_per_iteration_from_the_measured_costs() -> None:
+    env, twin = _pair(16)
+    lam = LagrangeMultipliers(env.constraint_thresholds, lr=0.5, initial=0.0)
+    seen = []
+    vec = PreferenceLagrangianVecEnv(env, lam, steps_per_iteration=4, seed=0, on_iteration=seen.append)
+    twin.reset()
+    rng = np.random.default_rng(1)
+    costs = []
+    for step in range(8):
+        actions = rng.normal(0, 0.5, (16, 12)).astype(np.float32)
+        vec.step(torch.from_numpy(actions))
+        costs.append(twin.step(actions)[2].astype(np.float64))
+        assert len(seen) == (step + 1) // 4
+    d = env.constraint_thresholds.astype(np.float64)
+    first = np.maximum(0, 0.5 * (np.mean(costs[:4], axis=(0, 1)) - d))
+    second = np.maximum(0, first + 0.5 * (np.mean(costs[4:], axis=(0, 1)) - d))
+    names = env.constraint_names
+    np.testing.assert_allclose([seen[0][f"multipliers/{n}"] for n in names], first, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose([seen[1][f"multipliers_used/{n}"] for n in names], first, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(lam.values, second, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose([seen[1][f"costs/{n}"] for n in names], np.mean(costs[4:], axis=(0, 1)), rtol=1e-5)
+    assert seen[1]["iteration"] == 2 and seen[1]["env_steps"] == 2 * 4 * 16
+    assert first[0] > 0  # the random policy breaks the foot-contact pattern: its multiplier rose
+
+
+# ------------------------------------------------------------------------------------------------ config
+def test_config_overrides_and_errors_name_the_key() -> None:
+    config = apply_overrides(PpoLagConfig(), ["ppo_lag.multiplier_lr=0.2", "steps_per_env=8",
+                                              "run.env_overrides.randomize=false"])
+    assert config.ppo_lag.multiplier_lr == 0.2 and config.run.steps_per_env == 8
+    assert config.run.env_overrides == {"randomize": False}
+    cfg = rsl_rl_train_cfg(PpoLagConfig())  # the CoMOGA default's sizes and batch
+    assert cfg["actor"]["hidden_dims"] == [128, 128] == cfg["critic"]["hidden_dims"]
+    assert cfg["actor"]["activation"] == "elu" and cfg["num_steps_per_env"] == 24
+    assert PpoLagConfig().run.num_envs == 512
+    with pytest.raises(BaselineConfigError, match="ppo_lag.no_such"):
+        apply_overrides(PpoLagConfig(), ["ppo_lag.no_such=1"])
+    with pytest.raises(BaselineConfigError, match="ppo_lag.multiplier_lr"):
+        apply_overrides(PpoLagConfig(), ["ppo_lag.multiplier_lr=-1"])
+    with pytest.raises(BaselineConfigError, match="run.num_envs"):
+        apply_overrides(PpoLagConfig(), ["run.num_envs=many"])
+
+
+# ------------------------------------------------------------------------------------------------ a real run
+def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_scores(tmp_path: Path) -> None:
+    from legged_cmorl.evaluate import RolloutConfig, evaluate, write_outputs
+
+    run_dir = tmp_path / "run"
+    summary = train_ppo_lag("quadruped", iterations=2, num_envs=16, seed=0, run_dir=run_dir,
+                            overrides=["run.steps_per_env=8", "run.save_interval=1"], console=None)
+    assert summary["iterations"] == 2 and summary["env_steps"] == 2 * 16 * 8
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["run"]["algo"] == "ppo-lag" and config["rsl_rl"]["num_steps_per_env"] == 8
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["env_steps"] == 256
+    multipliers = json.loads((run_dir / "multipliers.json").read_text())
+    assert multipliers["values"] == [rows[-1][f"multipliers/{n}"] for n in multipliers["names"]]
+    assert len(multipliers["history"]) == 2 and all(v >= 0 for v in multipliers["values"])
+    assert any((run_dir / "rsl_rl").glob("events.out.tfevents.*"))  # rsl_rl's TensorBoard log
+    assert sorted(p.name for p in (run_dir / "rsl_rl").glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]
+    assert latest_checkpoint(run_dir).name == "model_1.pt"
+
+    assert is_baseline_run(run_dir) and is_baseline_run(run_dir / "rsl_rl" / "model_0.pt")
+    subject = subject_from_baseline_run(run_dir)
+    assert subject.algo == "ppo-lag" and subject.iteration == 2 and subject.run_dir == run_dir
+    first = subject_from_baseline_run(run_dir / "rsl_rl" / "model_0.pt")
+    obs = make("quadruped", num_envs=2, seed=1).reset()
+    w = np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)
+    assert not np.allclose(subject.policy(obs, w), first.policy(obs, w))  # the second iteration moved the actor
+    report = evaluate(subject, grid=2, config=RolloutConfig(episodes=1, horizon_s=0.2))
+    paths = write_outputs(report, run_dir / "eval")
+    front = json.loads(paths["front.json"].read_text())
+    assert front["subject"]["algo"] == "ppo-lag" and len(front["points"]) == 2
+    assert set(front["metrics"]) >= {"hypervolume", "sparsity", "expected_utility"}
+
+    with pytest.raises(BaselineConfigError, match="already holds a run"):
+        train_ppo_lag("quadruped", iterations=1, num_envs=4, run_dir=run_dir, console=None)
+    with pytest.raises(CheckpointError, match="not a baseline run"):
+        subject_from_baseline_run(tmp_path)
+    with pytest.raises(ValueError, match="task"):
+        train_ppo_lag("no-such-task", iterations=1, num_envs=4, run_dir=tmp_path / "x", console=None)
+    assert not (tmp_path / "x").exists()  # nothing written for a bad task

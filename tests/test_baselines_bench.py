@@ -1,0 +1,59 @@
+"""`legged-cmorl bench learn` on a tiny budget: the table, the JSON document and the learning-curve PNG; a method
+the trainer rejects is reported as failed, not skipped."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from legged_cmorl.bench.learn import _train_subprocess, markdown_table, summarise, worst_violation
+from legged_cmorl.cli import main as cli_main
+
+
+def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "bench"
+    args = ["bench", "learn", "--budget", "200", "--seeds", "2", "--algos", "ppo-lag", "--num-envs", "8",
+            "--steps-per-env", "8", "--grid", "2", "--episodes", "1", "--horizon", "0.2", "--out", str(out), "--json"]
+    assert cli_main(args) == 0
+    doc = json.loads(capsys.readouterr().out)  # stdout holds the JSON document only (rsl_rl's prints kept off it)
+    assert doc == json.loads((out / "learn.json").read_text())
+    assert doc["iterations"] == 4 and doc["env_steps_per_run"] == 4 * 8 * 8  # the budget, rounded up
+    method = doc["methods"]["ppo-lag"]
+    assert method["status"] == "ok" and method["seeds_ok"] == 2
+    hv = [r["hypervolume"] for r in method["runs"]]
+    assert method["mean"]["hypervolume"] == pytest.approx(np.mean(hv))
+    assert method["std"]["wall_time_s"] == pytest.approx(np.std([r["wall_time_s"] for r in method["runs"]], ddof=1))
+    for run in method["runs"]:
+        front = json.loads((Path(run["run_dir"]) / "eval" / "front.json").read_text())
+        assert run["worst_violation"] == pytest.approx(worst_violation(front))
+        assert run["hypervolume"] == front["metrics"]["hypervolume"]
+    assert doc["ratios_vs_baseline"]["ppo-lag"]["wall_time_s"] == pytest.approx(1.0)
+    table = (out / "learn.md").read_text()
+    assert "| ppo-lag | ok (2/2) |" in table and "HV" in table
+    png = (out / "learning_curves.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_a_method_the_trainer_rejects_is_reported_as_failed(tmp_path: Path) -> None:
+    result = _train_subprocess("no-such-algo", "quadruped", 1, 4, 4, 0, tmp_path / "run", False)
+    assert result["status"] == "failed" and result["returncode"] == 2
+    assert "algo" in result["error"] and "legged-cmorl train" in result["command"]
+    summary = summarise([{"seed": 0, **result}])
+    assert summary["status"] == "failed" and summary["mean"]["hypervolume"] is None
+    doc = {"task": "quadruped", "env_steps_per_run": 16, "iterations": 1, "num_envs": 4, "steps_per_env": 4,
+           "seeds": [0], "methods": {"no-such-algo": {**summary, "runs": []}},
+           "eval": {"grid": 2, "episodes": 1, "horizon_s": 0.2}}
+    assert "| no-such-algo | failed: " in markdown_table(doc) and "no-such-algo" in markdown_table(doc)
+
+
+def test_summary_statistics_skip_undefined_values() -> None:
+    runs = [{"status": "ok", "hypervolume": 0.2, "sparsity": None}, {"status": "ok", "hypervolume": 0.4,
+                                                                      "sparsity": 0.01},
+            {"status": "failed", "error": "boom", "hypervolume": 9.0}]
+    s = summarise(runs)
+    assert s["status"] == "partial" and s["error"] == "boom"
+    assert s["mean"]["hypervolume"] == pytest.approx(0.3) and s["std"]["hypervolume"] == pytest.approx(np.sqrt(0.02))
+    assert s["mean"]["sparsity"] == 0.01 and s["std"]["sparsity"] is None and s["n"]["sparsity"] == 1
