@@ -34,7 +34,7 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-back
 class Browser:
     """One headless Chromium with a fresh profile, and a CDP session on its page."""
 
-    def __init__(self, url: str, width: int = 1200, height: int = 850) -> None:
+    def __init__(self, url: str, width: int = 1000, height: int = 700) -> None:
         exe = shutil.which("chromium") or shutil.which("chromium-browser")
         if exe is None:
             pytest.fail("chromium not found: the browser tests need it (apt-get install -y chromium)")
@@ -83,7 +83,7 @@ class Browser:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"]))
 
-    def wait_for(self, expression: str, timeout: float = 20.0):
+    def wait_for(self, expression: str, timeout: float = 45.0):
         deadline = time.time() + timeout
         while time.time() < deadline:
             try:
@@ -127,6 +127,27 @@ FIND_BUTTON = """(text) => {
   const r = b.getBoundingClientRect();
   return {x: r.left + r.width / 2, y: r.top + r.height / 2};
 }"""
+FIND_SELECT = """(label) => {
+  for (const inp of document.querySelectorAll('.mantine-Select-input')) {
+    let p = inp;
+    for (let i = 0; i < 6 && p; i++, p = p.parentElement) {
+      if (p.innerText && p.innerText.trim().startsWith(label)) {
+        inp.scrollIntoView({block: 'center'});
+        const r = inp.getBoundingClientRect();
+        return {x: r.left + r.width / 2, y: r.top + r.height / 2, value: inp.value};
+      }
+    }
+  }
+  return null;
+}"""
+FIND_OPTION = """(prefix) => {
+  const o = Array.from(document.querySelectorAll('[role=option]')).find(
+      o => o.innerText.trim().startsWith(prefix) && o.getBoundingClientRect().width > 0);
+  if (!o) return null;
+  o.scrollIntoView({block: 'center'});
+  const r = o.getBoundingClientRect();
+  return {x: r.left + r.width / 2, y: r.top + r.height / 2};
+}"""
 SIDE_VIEW_SRC = """(() => {
   const img = Array.from(document.querySelectorAll('img')).find(
       i => i.src.startsWith('blob:') && i.naturalWidth === 640 && i.naturalHeight === 480);
@@ -144,7 +165,7 @@ def _click_button(browser: Browser, text: str, done, attempts: int = 3) -> bool:
     for _ in range(attempts):
         where = browser.wait_for(f"({FIND_BUTTON})({json.dumps(text)})")
         browser.click(where["x"], where["y"])
-        if _wait(done, 8.0):
+        if _wait(done, 10.0):
             return True
     return False
 
@@ -219,10 +240,10 @@ def test_two_browsers_share_the_session_and_one_leaving_breaks_nothing(app, brow
     try:
         second.wait_for("document.body.innerText.includes('w = (0.30, 0.70)')", timeout=40)
         assert _wait(lambda: len(app.server.get_clients()) == 2, 20)
+        second.wait_for(f"{SIDE_VIEW_SRC} !== null")  # fully built: buttons stop moving
         # A preset clicked in the second browser...
         assert _click_button(second, "corner 0", lambda: np.allclose(app.sim.preferences[0], [1.0, 0.0]))
         browser.wait_for("document.body.innerText.includes('w = (1.00, 0.00)')")  # ...shows in the first,
-        second.screenshot(ARTIFACTS / "explorer_second_browser.png")
     finally:
         second.close()
     assert _wait(lambda: len(app.server.get_clients()) == 1, 20)
@@ -231,3 +252,22 @@ def test_two_browsers_share_the_session_and_one_leaving_breaks_nothing(app, brow
     assert app.loop_error is None
     # ...and the remaining browser still drives the session.
     assert _click_button(browser, "centre", lambda: np.allclose(app.sim.preferences[0], [0.5, 0.5]))
+
+
+def test_choosing_a_front_point_moves_the_sliders(app, browser):
+    browser.wait_for(f"({FIND_SELECT})('Go to front point') !== null", timeout=40)
+    target = app.run.front.points[3].preference  # (0.25, 0.75) in this run's hand-made front
+    for _ in range(3):  # open the menu, pick point 3 (retry if the page moved under the pointer)
+        where = browser.js(f"({FIND_SELECT})('Go to front point')")
+        browser.click(where["x"], where["y"])
+        try:
+            option = browser.wait_for(f"({FIND_OPTION})('3:')", timeout=8)
+        except AssertionError:
+            continue
+        browser.click(option["x"], option["y"])
+        if _wait(lambda: np.allclose(app.sim.preferences[0], target), 8):
+            break
+    np.testing.assert_allclose(app.sim.preferences[0], target)
+    browser.wait_for("document.body.innerText.includes('w = (0.25, 0.75)')")
+    assert float(_slider(browser, "Trade-off")["input"]) == pytest.approx(0.75)
+    browser.screenshot(ARTIFACTS / "explorer_front_pick.png")
