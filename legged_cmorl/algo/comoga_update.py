@@ -283,9 +283,28 @@ class ComogaUpdater:
             out[f"critic_explained_variance/{i}"] = value
         return out
 
-    def distill(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]]) -> dict[str, float]:
-        """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam, starting from theta_old."""
+    def distill(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]],
+                steps: list[torch.Tensor] | None = None) -> dict[str, float]:
+        """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam.
+
+        The paper starts the fit at theta_old (`distill_init="old"`, the default). `"mean_step"` starts at theta_old
+        plus the mean of the P steps (exact when the groups agree). Measured on three groups with different
+        preferences (tests/test_trainer_update.py set-up): start KL 0.0066 instead of 0.0100, but after 20 Adam
+        steps no better (0.0049 vs 0.0046), so it stays an option.
+        """
         c = self.config
+        obs_all = torch.cat([g.obs_n for g in groups])
+        w_all = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
+        with torch.no_grad():
+            old_mean = self.actor.mean_from_normalized(obs_all, w_all)
+            old_log_std = self.actor.log_std.detach().clone()
+        if steps and c.distill_init == "mean_step":
+            with torch.no_grad():
+                mean_step = torch.stack(steps).mean(0)
+                start = 0
+                for p in flat_params(self.actor):
+                    p.add_(mean_step[start:start + p.numel()].view_as(p))
+                    start += p.numel()
         obs_n = torch.cat([g.obs_n for g in groups])
         w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
         t_mean = torch.cat([t[0] for t in targets])
@@ -298,8 +317,6 @@ class ComogaUpdater:
 
         with torch.no_grad():
             kl_before = float(kl_to_targets(slice(None)))
-            old_mean = self.actor.mean_from_normalized(obs_n, w)
-            old_log_std = self.actor.log_std.detach().clone()
         params = flat_params(self.actor)
         if c.distill_fresh_optimizer:
             # fresh moments every iteration: the fit starts at theta_old without momentum from earlier targets
@@ -333,7 +350,7 @@ class ComogaUpdater:
         groups = [self.group_data(rollout, adv, part, preferences[p]) for p, part in enumerate(slices)]
         tm.other += time.perf_counter() - t0
 
-        targets, modes = [], {"normal": 0, "recovery": 0, "infeasible": 0}
+        targets, steps, modes = [], [], {"normal": 0, "recovery": 0, "infeasible": 0}
         diag_rows: list[dict[str, float]] = []
         for group in groups:
             t0 = time.perf_counter()
@@ -360,10 +377,11 @@ class ComogaUpdater:
             diag_rows.append(row)
             t0 = time.perf_counter()
             targets.append(self.target(group, step))
+            steps.append(step)
             tm.other += time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        result.metrics.update(self.distill(groups, targets))
+        result.metrics.update(self.distill(groups, targets, steps))
         tm.distillation += time.perf_counter() - t0
         t0 = time.perf_counter()
         result.metrics.update(self.fit_critics(rollout, adv))

@@ -59,6 +59,8 @@ class ComogaConfig:
     distill_minibatches: int = 4
     distill_lr: float = 1e-3
     distill_fresh_optimizer: bool = False
+    # where the fit starts: "mean_step" (theta_old + mean of the P steps) or "old" (theta_old, as in the paper)
+    distill_init: str = "old"
     # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
     critic_epochs: int = 5
     critic_minibatches: int = 4
@@ -218,6 +220,7 @@ def validate(config: TrainConfig) -> None:
         (c.cg_iters >= 1, "comoga.cg_iters", "an integer >= 1", c.cg_iters),
         (c.damping >= 0, "comoga.damping", "a number >= 0", c.damping),
         (0.0 < c.fisher_fraction <= 1.0, "comoga.fisher_fraction", "a number in (0, 1]", c.fisher_fraction),
+        (c.distill_init in ("mean_step", "old"), "comoga.distill_init", "'mean_step' or 'old'", c.distill_init),
         (c.distill_epochs >= 0, "comoga.distill_epochs", "an integer >= 0", c.distill_epochs),
         (c.distill_minibatches >= 1, "comoga.distill_minibatches", "an integer >= 1", c.distill_minibatches),
         (c.critic_epochs >= 0, "comoga.critic_epochs", "an integer >= 0", c.critic_epochs),

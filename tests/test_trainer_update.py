@@ -1,0 +1,91 @@
+"""Pieces of the CoMOGA update: distillation reaches its targets, batched policy gradients match plain autograd."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl
+from legged_cmorl.algo.fisher import make_fisher_vp
+from legged_cmorl.algo.modules import MultiHeadCritic, NetworkConfig, build_actor
+from legged_cmorl.runner.config import ComogaConfig
+
+
+def _setup(seed: int = 0, obs_dim: int = 6, n: int = 2, m: int = 1, act: int = 3):
+    torch.manual_seed(seed)
+    actor = build_actor(obs_dim, n, act, NetworkConfig(actor_hidden=[32, 32], init_std=0.5))
+    with torch.no_grad():  # a non-trivial mean function (the default last layer is scaled down to ~0)
+        actor.mean_net[-1].weight.normal_(0.0, 0.3)
+    critics = (MultiHeadCritic(obs_dim, n, n, [16], "elu"), MultiHeadCritic(obs_dim, n, m, [16], "elu"))
+    config = ComogaConfig(distill_epochs=30, distill_minibatches=2, distill_lr=1e-3)
+    updater = ComogaUpdater(actor, *critics, config, np.zeros(m, np.float32), torch.Generator().manual_seed(seed))
+    return actor, updater
+
+
+def _group(actor, gen, count=256, n=2, m=1, w=None):
+    obs = torch.randn(count, actor.obs_dim, generator=gen)
+    w = torch.tensor([0.3, 0.7]) if w is None else w
+    with torch.no_grad():
+        actions = actor.distribution(obs, w.expand(count, -1)).sample()
+    return GroupData(preference=w, obs=obs, obs_n=actor.normalize(obs), actions=actions,
+                     obj_adv=torch.randn(count, n, generator=gen), cost_adv=torch.randn(count, m, generator=gen),
+                     mean_costs=torch.zeros(m), cost_value=torch.zeros(m), mean_objectives=torch.zeros(n))
+
+
+def test_distillation_fits_every_groups_target():
+    actor, updater = _setup()
+    gen = torch.Generator().manual_seed(1)
+    groups = [_group(actor, gen, w=torch.tensor(w)) for w in ([1.0, 0.0], [0.5, 0.5], [0.1, 0.9])]
+    targets = []
+    # each target: a different natural-gradient-sized random step of the mean network (the log-std is shared by all
+    # preferences, so different log-std targets could not all be met: that part of the KL would be irreducible)
+    mask = torch.cat([torch.full((p.numel(),), float(p is not actor.log_std)) for p in flat_params(actor)])
+    for group in groups:  # a natural-gradient step of size KL 0.01 on the group's own surrogate, as CoMOGA makes
+        g, _ = updater.policy_gradients(group)
+        step = (g[0] + g[1]) * mask
+        fvp = make_fisher_vp(actor, group.obs, group.preference)
+        step *= torch.sqrt(2 * 0.01 / (step @ fvp(step)))
+        targets.append(updater.target(group, step))
+    out = updater.distill(groups, targets)
+    assert out["distill_kl_before"] > 0.005  # theta_old is ~0.01 from every target
+    # the three targets are not jointly reachable exactly (one network, one shared log-std); 30 epochs close >60 %
+    assert out["distill_kl_after"] < 0.4 * out["distill_kl_before"], out
+    for group, (t_mean, t_log_std) in zip(groups, targets):  # no group is sacrificed for the others
+        with torch.no_grad():
+            mean = actor.mean_from_normalized(group.obs_n, group.preference.expand(len(group.obs), -1))
+            kl = gaussian_kl(t_mean, t_log_std, mean, actor.log_std.expand_as(mean)).mean()
+        assert kl < 0.6 * out["distill_kl_before"]
+
+
+def test_distillation_of_one_target_is_nearly_exact():
+    actor, updater = _setup()
+    gen = torch.Generator().manual_seed(4)
+    group = _group(actor, gen)
+    g, _ = updater.policy_gradients(group)
+    fvp = make_fisher_vp(actor, group.obs, group.preference)
+    step = g[0] * torch.sqrt(2 * 0.01 / (g[0] @ fvp(g[0])))
+    out = updater.distill([group], [updater.target(group, step)])
+    assert out["distill_kl_after"] < 0.1 * out["distill_kl_before"], out
+
+
+def test_batched_policy_gradients_match_one_autograd_call_per_head():
+    actor, updater = _setup()
+    group = _group(actor, torch.Generator().manual_seed(2))
+    g, b = updater.policy_gradients(group)
+    params = flat_params(actor)
+    w = group.preference.expand(len(group.obs), -1)
+    gamma = updater.config.gamma
+    for k, (weights, expected) in enumerate([(group.obj_adv[:, 0], g[0]), (group.obj_adv[:, 1], g[1]),
+                                             (group.cost_adv[:, 0] / (1 - gamma), b[0])]):
+        log_prob = actor.distribution(group.obs, w).log_prob(group.actions).sum(-1)
+        grads = torch.autograd.grad((log_prob * weights).mean(), params)
+        torch.testing.assert_close(expected, torch.cat([x.reshape(-1) for x in grads]), rtol=1e-4, atol=1e-6)
+
+
+def test_gaussian_kl_matches_torch():
+    gen = torch.Generator().manual_seed(3)
+    mp, mq = torch.randn(5, 3, generator=gen), torch.randn(5, 3, generator=gen)
+    sp, sq = torch.randn(3, generator=gen).expand(5, 3), torch.randn(3, generator=gen).expand(5, 3)
+    ref = torch.distributions.kl_divergence(torch.distributions.Normal(mp, sp.exp()),
+                                            torch.distributions.Normal(mq, sq.exp())).sum(-1)
+    torch.testing.assert_close(gaussian_kl(mp, sp, mq, sq), ref)
