@@ -92,6 +92,7 @@ _OPTIONAL_FLOAT = {"stand_fraction", "resample_s"}
 _FLOAT_FIELDS = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "stand_threshold",
                  "fall_tilt_deg", "action_clip", "init_joint_noise", "init_vel_noise", "push_interval_s", "push_vel"}
 _BOOL_FIELDS = {"resample_commands", "randomize", "init_random_yaw"}
+_SIGNED = {"base_mass_add_kg", "lin_vel_x", "lin_vel_y", "yaw_rate"}  # may be negative
 _POSITIVE = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "action_clip", "resample_s"}
 
 
@@ -103,7 +104,7 @@ def _check_float(key: str, value: Any) -> float:
         raise ValueError(f"{key}: expected a finite number, got {value!r}")
     if key in _POSITIVE and value <= 0:
         raise ValueError(f"{key}: expected a positive number, got {value!r}")
-    if key not in _POSITIVE and key not in ("base_mass_add_kg", "lin_vel_x", "lin_vel_y", "yaw_rate") and value < 0:
+    if key not in _POSITIVE and key not in _SIGNED and value < 0:
         raise ValueError(f"{key}: expected a non-negative number, got {value!r}")
     return value
 

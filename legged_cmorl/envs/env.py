@@ -69,7 +69,7 @@ class LocomotionEnv:
                                          dtype=np.float32)  # [N, 2] per-step (min, max)
 
         # Initial state template: the "home" keyframe if there is one, else qpos0 with the default pose.
-        qpos0 = m.key("home").qpos.copy() if self.physics._key >= 0 else m.qpos0.copy()
+        qpos0 = m.key("home").qpos.copy() if self.physics.home_key >= 0 else m.qpos0.copy()
         qpos0[self._qadr] = self.default_pose
         self._qpos0 = qpos0
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)

@@ -93,7 +93,7 @@ class BatchPhysics:
         self._dof = _as_slice(dof)
         self._act = _as_slice(act)
         self._out: dict | None = None  # reused record buffers
-        self._key = model.key("home").id if _has_key(model, "home") else -1
+        self.home_key = model.key("home").id if _has_key(model, "home") else -1  # reset keyframe, -1: qpos0
 
     # -- stepping -------------------------------------------------------------------------------------------
     def step(self) -> StepResult:
@@ -124,7 +124,7 @@ class BatchPhysics:
         """Reset envs `ids` (sorted int array) to the given state: clears time, warm-start, warnings, forces."""
         if len(ids) == 0:
             return
-        self.batch.reset(ids, keyframe=self._key, stage=_STAGE_NONE)
+        self.batch.reset(ids, keyframe=self.home_key, stage=_STAGE_NONE)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
         self.ctrl[ids] = ctrl
