@@ -57,3 +57,12 @@ def test_summary_statistics_skip_undefined_values() -> None:
     assert s["status"] == "partial" and s["error"] == "boom"
     assert s["mean"]["hypervolume"] == pytest.approx(0.3) and s["std"]["hypervolume"] == pytest.approx(np.sqrt(0.02))
     assert s["mean"]["sparsity"] == 0.01 and s["std"]["sparsity"] is None and s["n"]["sparsity"] == 1
+
+
+def test_bad_bench_arguments_get_clear_errors(tmp_path: Path, capsys) -> None:
+    for flag, value in (("--grid", "1"), ("--algos", "comoga,nope"), ("--budget", "0"), ("--horizon", "-1")):
+        with pytest.raises(SystemExit) as exc:
+            cli_main(["bench", "learn", "--budget", "100", flag, value])
+        assert exc.value.code == 2 and flag in capsys.readouterr().err
+    assert cli_main(["bench", "learn", "--budget", "100", "--task", "nope", "--out", str(tmp_path / "o")]) == 2
+    assert "nope" in capsys.readouterr().err and not (tmp_path / "o").exists()
