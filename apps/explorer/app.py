@@ -74,8 +74,9 @@ class ExplorerApp:
         with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout stays the caller's
             self.server = viser.ViserServer(host=self.config.host, port=self.config.port,
                                             label="legged-cmorl explorer", verbose=False)
-        self.server.initial_camera.position = (1.6, -2.2, 1.0)
-        self.server.initial_camera.look_at = (0.0, -0.4 * (self.config.lanes - 1), 0.2)
+        # Following keeps the robots' centre at the origin, so the camera can look there for any lane count.
+        self.server.initial_camera.position = (1.0, -1.6, 0.7)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.15)
         self.sim = LiveSim(self.run.policy, self.config.lanes, self.config.seed)
         self.scene = SceneStream(self.server, self.sim.model, self.sim.lanes, LANE_SPACING)
         self.pacer = Pacer(self.sim.control_dt)

@@ -60,11 +60,16 @@ def add_geom(scene, name: str, model: mujoco.MjModel, g: int, position, wxyz) ->
         return scene.add_mesh_simple(name, np.asarray(model.mesh_vert[v0:v0 + nv]),
                                      np.asarray(model.mesh_face[f0:f0 + nf]), flat_shading=True, **style)
     if kind == T.mjGEOM_PLANE:
+        # A thin box (opaque, depth-tested like the robot) plus grid lines just above it; viser's grid plane alone
+        # is drawn as a transparent layer that washes out whatever stands on it.
         half = [float(s) if s > 0 else PLANE_EXTENT for s in size[:2]]
-        return scene.add_grid(name, width=2 * half[0], height=2 * half[1], plane="xy", cell_size=0.5,
-                              section_size=1.0, plane_color=_rgb(rgba * 0.55), plane_opacity=1.0,
-                              cell_color=(120, 130, 140), section_color=(200, 205, 210),
-                              position=position, wxyz=wxyz)
+        floor = scene.add_frame(name, show_axes=False, position=position, wxyz=wxyz)
+        scene.add_box(f"{name}/slab", dimensions=(2 * half[0], 2 * half[1], 0.002), position=(0.0, 0.0, -0.0011),
+                      color=_rgb(np.clip(rgba * 0.45, 0.0, 1.0)), cast_shadow=False, receive_shadow=0.4)
+        scene.add_grid(f"{name}/lines", width=2 * half[0], height=2 * half[1], plane="xy", cell_size=0.5,
+                       section_size=1.0, plane_opacity=0.0, cell_color=(150, 160, 170),
+                       section_color=(200, 205, 215), position=(0.0, 0.0, 0.0005))
+        return floor
     return None
 
 
