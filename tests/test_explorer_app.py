@@ -207,6 +207,7 @@ def test_robots_side_by_side_and_switching_runs(app, other_run):
     assert _wait(lambda: app.sim.lanes == 3 and len(app.scene.lanes) == 3 and app.sim.steps > 5)
     np.testing.assert_allclose(app.sim.preferences[0], [0.25, 0.75])  # robot 1 keeps its preference
     assert app.sim.qpos().shape[0] == 3
+    assert app.gui_lane.options == ("robot 1", "robot 2", "robot 3")
     version = app.frame_version
     assert _wait(lambda: app.frame_version >= version + 2)
     assert app.last_frame.shape == (480, 640, 3)
@@ -216,3 +217,25 @@ def test_robots_side_by_side_and_switching_runs(app, other_run):
     assert "other" in app.gui_run_info.content
     app._request_rebuild(0, 1)
     assert _wait(lambda: app.run_index == 0 and app.sim.steps > 5)
+
+
+def test_three_objectives_get_one_slider_each_kept_on_the_simplex(tmp_path):
+    run = write_untrained_run(tmp_path / "three", output_gain=20.0,
+                              objectives=["velocity_tracking", "energy_efficiency", "smoothness"])
+    app = ExplorerApp(load_runs([str(run)]), AppConfig(port=0, lanes=2))
+    try:
+        assert len(app.gui_weights) == 3
+        assert [s.value for s in app.gui_weights] == pytest.approx([1 / 3] * 3, abs=1e-3)
+        w = app.move_weight(2, 0.5)
+        np.testing.assert_allclose(w, [0.25, 0.25, 0.5])
+        assert [s.value for s in app.gui_weights] == pytest.approx([0.25, 0.25, 0.5])
+        assert app.gui_tradeoff.value == pytest.approx(0.75)  # the trade-off slider is shown for N = 3 too
+        w = app.move_weight(0, 1.0)
+        np.testing.assert_allclose(w, [1.0, 0.0, 0.0])
+        np.testing.assert_allclose(app.move_weight(0, 0.4), [0.4, 0.3, 0.3])  # from a corner: shared equally
+        np.testing.assert_allclose(app.sim.preferences[1], [1.0, 0.0, 0.0])  # robot 2 untouched
+        assert "w = (0.40, 0.30, 0.30)" in app.gui_w.content
+        obs = app.sim.obs[0]
+        assert np.abs(app.sim.action_for(obs, [0.4, 0.3, 0.3]) - app.sim.action_for(obs, [0, 0, 1])).max() > 1e-3
+    finally:
+        app.stop()

@@ -69,6 +69,7 @@ class ExplorerApp:
         self.frame_version = 0  # increments whenever a new headless frame reaches the image panel
         self.last_frame: np.ndarray | None = None
         self.loop_error: str | None = None
+        self.measured_speed: float | None = None  # simulated seconds per wall second over the last ~2 s
         self.buffer = StateBuffer(self.config.record_seconds, self.config.record_fps)
         self.render_thread = RenderThread(self.config.render_width, self.config.render_height)
         with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout stays the caller's
@@ -121,7 +122,7 @@ class ExplorerApp:
             self.gui_run.on_update(self._on_run)
 
         with gui.add_folder("Preference"):
-            self.gui_lane = gui.add_dropdown("Editing robot", tuple(f"robot {k + 1}" for k in range(MAX_LANES)),
+            self.gui_lane = gui.add_dropdown("Editing robot", tuple(f"robot {k + 1}" for k in range(sim.lanes)),
                                              initial_value="robot 1")
             self.gui_lane.on_update(self._on_lane)
             names = sim.objective_names
@@ -210,11 +211,15 @@ class ExplorerApp:
     # ---- preference
     def _weight_callback(self, index: int):
         def callback(event) -> None:
-            if self._from_server(event):
-                return
-            w = simplex.set_weight(self.sim.preferences[self.selected_lane], index, float(event.target.value))
-            self._set_w(w)
+            if not self._from_server(event):
+                self.move_weight(index, float(event.target.value))
         return callback
+
+    def move_weight(self, index: int, value: float) -> np.ndarray:
+        """What dragging objective `index`'s slider does: set it, rescale the others, show the result."""
+        w = simplex.set_weight(self.sim.preferences[self.selected_lane], index, value)
+        self._set_w(w)
+        return self.sim.preferences[self.selected_lane].copy()
 
     def _on_tradeoff(self, event) -> None:
         if self._from_server(event):
@@ -350,7 +355,8 @@ class ExplorerApp:
 
     def _status_text(self) -> str:
         sim = self.sim
-        state = "paused" if self.paused else f"running at {self.speed:.1f}x"
+        state = "paused" if self.paused else (f"running at {self.speed:.1f}x" + (
+            f" (measured {self.measured_speed:.2f}x real time)" if self.measured_speed is not None else ""))
         lines = [f"{state} — t = {sim.sim_time:.1f} s, {sim.lanes} robot(s), resets: {sim.resets}"]
         if self.loop_error:
             lines.append(f"⚠ {self.loop_error}")
@@ -406,7 +412,10 @@ class ExplorerApp:
         self.pacer = Pacer(self.sim.control_dt)
         self.buffer.clear()
         self.selected_lane = min(self.selected_lane, lanes - 1)
-        self._synced(lambda: setattr(self.gui_lane, "value", f"robot {self.selected_lane + 1}"))
+        def lane_menu() -> None:
+            self.gui_lane.options = tuple(f"robot {k + 1}" for k in range(lanes))
+            self.gui_lane.value = f"robot {self.selected_lane + 1}"
+        self._synced(lane_menu)
         self.gui_run_info.content = self._run_info()
         self._show_w(self.sim.preferences[self.selected_lane])
         self._refresh_front(force=True)
@@ -418,12 +427,15 @@ class ExplorerApp:
         cfg = self.config
         last_scene = last_plot = last_render = 0.0
         pending_render = None
+        rendered: tuple[int, int] | None = None
+        rate_wall, rate_sim = time.perf_counter(), self.sim.sim_time
         while not self._stop.is_set():
             try:
                 if self._rebuild is not None:
                     request, self._rebuild = self._rebuild, None
                     self._rebuild_now(*request)
                     pending_render = None
+                    rate_wall, rate_sim = time.perf_counter(), self.sim.sim_time
                 self.pacer.speed = self.speed
                 due = self.pacer.due()
                 if self.paused:
@@ -444,11 +456,15 @@ class ExplorerApp:
                     self.gui_image.image = self.last_frame
                     self.frame_version += 1
                     pending_render = None
-                if pending_render is None and now - last_render >= 1.0 / cfg.render_hz:
+                state_key = (id(self.sim), self.sim.steps)  # paused: the picture cannot change, do not redraw it
+                if pending_render is None and now - last_render >= 1.0 / cfg.render_hz and state_key != rendered:
                     pending_render = self.render_thread.render(self.sim.model, self.sim.qpos(),
                                                                self.scene.lane_offsets, SideCamera())
-                    last_render = now
+                    last_render, rendered = now, state_key
                 if now - last_plot >= 1.0 / cfg.plot_hz:
+                    if now - rate_wall >= 2.0:  # measured, not requested, speed: shows when the CPU cannot keep up
+                        self.measured_speed = max(0.0, self.sim.sim_time - rate_sim) / (now - rate_wall)
+                        rate_wall, rate_sim = now, self.sim.sim_time
                     self._update_plots()
                     if self.run.front is not None and int(now * cfg.plot_hz) % 8 == 0:
                         self._refresh_front()
