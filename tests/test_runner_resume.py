@@ -86,6 +86,23 @@ def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path):
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def test_a_crash_mid_iteration_keeps_the_last_consistent_checkpoint(tmp_path):
+    session = Session.new(small_config(50), tmp_path / "run", env_factory=analytic_factory())
+    original = session.trainer.updater.distill
+
+    def crash_in_iteration_3(*args, **kwargs):
+        out = original(*args, **kwargs)  # the actor has moved, the iteration counter not yet
+        if session.trainer.iteration == 2:
+            raise KeyboardInterrupt  # e.g. a second Ctrl-C
+        return out
+
+    session.trainer.updater.distill = crash_in_iteration_3
+    with pytest.raises(KeyboardInterrupt):
+        session.run(progress=False)
+    assert load_checkpoint(tmp_path / "run")["iteration"] == 2  # save_interval 2: written before the crash
+    assert [row["iteration"] for row in read_metrics(tmp_path / "run")] == [1, 2]
+
+
 def test_occupied_run_folder_is_refused_and_left_alone(tmp_path):
     Session.new(small_config(1), tmp_path / "run", env_factory=analytic_factory()).run(progress=False)
     before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}

@@ -144,6 +144,7 @@ class Session:
             bar = tqdm(total=run.iterations, initial=trainer.iteration, desc=run.task, unit="it", mininterval=1.0,
                        dynamic_ncols=True, file=sys.stderr)
         last_saved = trainer.iteration if self.resumed_from is not None else -1
+        finished = False  # an exception mid-iteration leaves the trainer half-updated: never checkpoint that
         try:
             with _StopFlag() as flag:
                 while trainer.iteration < run.iterations:
@@ -160,8 +161,9 @@ class Session:
                     if flag.stop:
                         self.interrupted = True
                         break
+            finished = True
         finally:
-            if trainer.iteration != last_saved:
+            if finished and trainer.iteration != last_saved:
                 self.save()
             if bar is not None:
                 bar.close()
