@@ -7,6 +7,7 @@ through the same `load_policy` path a trained run does.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -222,8 +223,21 @@ def test_robots_side_by_side_and_switching_runs(app, other_run):
 def test_three_objectives_get_one_slider_each_kept_on_the_simplex(tmp_path):
     run = write_untrained_run(tmp_path / "three", output_gain=20.0,
                               objectives=["velocity_tracking", "energy_efficiency", "smoothness"])
+    (run / "eval").mkdir()
+    corners = np.eye(3).tolist() + [[1 / 3] * 3]
+    (run / "eval" / "front.json").write_text(json.dumps({
+        "task": "quadruped", "objective_names": ["velocity_tracking", "energy_efficiency", "smoothness"],
+        "constraint_names": ["foot_contact", "balance", "height"], "thresholds": [0.4, 0.025, 0.025],
+        "objective_bounds": {"min": [0] * 3, "max": [1] * 3}, "metrics": {},
+        "points": [{"preference": w, "objectives": [0.2 + 0.6 * x for x in w[::-1]], "costs": [0.0] * 3,
+                    "feasible": True, "on_front": True} for w in corners]}))
     app = ExplorerApp(load_runs([str(run)]), AppConfig(port=0, lanes=2))
     try:
+        before = app.gui_front_image.image.copy()
+        app.gui_front_x.value = "smoothness"  # plot smoothness against energy_efficiency instead
+        assert app.front_axes == (2, 1)
+        after = app.gui_front_image.image
+        assert before.shape != after.shape or np.abs(before.astype(int) - after.astype(int)).max() > 0
         assert len(app.gui_weights) == 3
         assert [s.value for s in app.gui_weights] == pytest.approx([1 / 3] * 3, abs=1e-3)
         w = app.move_weight(2, 0.5)

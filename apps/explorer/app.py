@@ -184,6 +184,13 @@ class ExplorerApp:
         with gui.add_folder("CP front"):
             self.gui_front_note = gui.add_markdown("")
             self.gui_front_image = gui.add_image(np.zeros((34, 42, 3), np.uint8), format="png", visible=False)
+            self.front_axes = (0, 1)
+            if n > 2:  # the picture is 2-D: choose which two objectives span it
+                names = tuple(sim.objective_names)
+                self.gui_front_x = gui.add_dropdown("Front x axis", names, initial_value=names[0])
+                self.gui_front_y = gui.add_dropdown("Front y axis", names, initial_value=names[1])
+                for handle in (self.gui_front_x, self.gui_front_y):
+                    handle.on_update(self._on_front_axes)
             self.gui_front_pick = gui.add_dropdown("Go to front point", ("—",), initial_value="—")
             self.gui_front_pick.on_update(self._on_front_pick)
             self._refresh_front(force=True)
@@ -285,7 +292,7 @@ class ExplorerApp:
         live = None
         if len(self.sim.history) > 10:
             live = np.mean([r.objectives[self.selected_lane] for r in list(self.sim.history)], axis=0)
-        self.gui_front_image.image = front_image(front, current, live=live)
+        self.gui_front_image.image = front_image(front, current, axes=self.front_axes, live=live)
         self.gui_front_image.visible = True
         if force:
             hv = front.metrics.get("hypervolume")
@@ -294,6 +301,11 @@ class ExplorerApp:
                                            + (f", hypervolume {hv:.4g}" if isinstance(hv, (int, float)) else ""))
             options = ("—",) + tuple(self._front_label(k) for k in range(len(front.points)))
             self._synced(lambda: setattr(self.gui_front_pick, "options", options))
+
+    def _on_front_axes(self, event) -> None:
+        names = list(self.sim.objective_names)
+        self.front_axes = (names.index(str(self.gui_front_x.value)), names.index(str(self.gui_front_y.value)))
+        self._refresh_front()
 
     def _front_label(self, k: int) -> str:
         p = self.run.front.points[k]  # type: ignore[union-attr]
