@@ -161,7 +161,7 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
     return {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
             "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
             "worst_violation": worst_violation(report), "feasible_fraction": m.get("feasible_fraction"),
-            "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"),
+            "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
             "eval_wall_s": time.perf_counter() - start, "report": report}
 
 
@@ -275,7 +275,8 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
         "seeds": list(range(seeds)), "algos": algos,
-        "eval": {"grid": grid, "episodes": episodes, "horizon_s": horizon},
+        "eval": {"grid": next((r["grid"] for m in methods.values() for r in m["runs"] if "grid" in r), grid),
+                 "episodes": episodes, "horizon_s": horizon},
         "methods": methods, "baseline": BASELINE, "ratios_vs_baseline": ratios(methods),
         "total_wall_s": time.perf_counter() - total_start,
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()},
