@@ -26,9 +26,9 @@ import numpy as np
 class SideCamera:
     """A side view that keeps its angles and distance and only slides along with the robots' centre."""
 
-    azimuth: float = 90.0  # degrees: looking at the robot's left side, forward = to the right of the picture
-    elevation: float = -12.0
-    distance: float = 2.2
+    azimuth: float = 65.0  # degrees: the left side, turned a little so robots side by side do not hide each other
+    elevation: float = -22.0
+    distance: float = 1.3
     height: float = 0.25  # m, the look-at point's height above the floor
 
 
@@ -109,6 +109,13 @@ class RenderThread:
             self._renderers[id(model)] = entry
         return entry[1], entry[2], entry[3]
 
+    @staticmethod
+    def _base_height(model: mujoco.MjModel) -> float:
+        """Height of the free-floating root in the model's initial pose (0.3 if the model has no free joint)."""
+        if model.njnt and int(model.jnt_type[0]) == int(mujoco.mjtJoint.mjJNT_FREE):
+            return float(model.qpos0[int(model.jnt_qposadr[0]) + 2])
+        return 0.3
+
     def _render_now(self, model: mujoco.MjModel, qpos: np.ndarray, offsets: np.ndarray,
                     cam: SideCamera) -> np.ndarray:
         render_model, renderer, datas = self._renderer_for(model, len(qpos))
@@ -118,8 +125,10 @@ class RenderThread:
         centre = np.mean([datas[k].xpos[self.track_body] + offsets[k] for k in range(len(qpos))], axis=0)
         camera = mujoco.MjvCamera()
         camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        camera.lookat[:] = (centre[0], centre[1], cam.height)
-        camera.distance = cam.distance + 0.6 * (len(qpos) - 1)
+        # Tall robots (a biped) get a proportionally farther camera: scale by the model's initial base height.
+        scale = max(1.0, self._base_height(render_model) / 0.3) ** 0.75
+        camera.lookat[:] = (centre[0], centre[1], cam.height * scale)
+        camera.distance = cam.distance * scale + 0.7 * (len(qpos) - 1)
         camera.azimuth, camera.elevation = cam.azimuth, cam.elevation
         renderer.update_scene(datas[0], camera)
         scene = renderer.scene
