@@ -138,6 +138,18 @@ def _main(capsys, *argv):
     return rc, capsys.readouterr().err
 
 
+def test_binds_loopback_unless_asked(app):
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    assert parser.parse_args([]).host == "127.0.0.1"
+    assert AppConfig().host == "127.0.0.1"
+    assert app.url.startswith("http://127.0.0.1:")
+    import socket
+
+    with socket.create_connection(("127.0.0.1", app.server.get_port()), timeout=5):
+        pass  # and it is listening there
+
+
 def test_startup_errors_name_the_problem(capsys, tmp_path, run_dir):
     rc, err = _main(capsys, str(tmp_path / "missing"))
     assert rc == 2 and "no such run folder or checkpoint file" in err
