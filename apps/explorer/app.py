@@ -440,6 +440,7 @@ class ExplorerApp:
         last_scene = last_plot = last_render = 0.0
         pending_render = None
         rendered: tuple[int, int] | None = None
+        streamed: tuple | None = None
         rate_wall, rate_sim = time.perf_counter(), self.sim.sim_time
         while not self._stop.is_set():
             try:
@@ -459,16 +460,17 @@ class ExplorerApp:
                     self.sim.step()
                     self.buffer.offer(self.sim.sim_time, self.sim.qpos())
                 now = time.perf_counter()
-                if now - last_scene >= 1.0 / cfg.scene_hz:
+                scene_key = (id(self.scene), self.sim.version, self.follow)
+                if now - last_scene >= 1.0 / cfg.scene_hz and scene_key != streamed:  # nothing moved: send nothing
                     datas = self.sim.kinematics()
                     self.scene.update(datas, self._follow_point(datas) if self.follow else np.zeros(2))
-                    last_scene = now
+                    last_scene, streamed = now, scene_key
                 if pending_render is not None and pending_render.done():
                     self.last_frame = pending_render.result()
                     self.gui_image.image = self.last_frame
                     self.frame_version += 1
                     pending_render = None
-                state_key = (id(self.sim), self.sim.steps)  # paused: the picture cannot change, do not redraw it
+                state_key = (id(self.sim), self.sim.version)  # paused: the picture cannot change, do not redraw it
                 if pending_render is None and now - last_render >= 1.0 / cfg.render_hz and state_key != rendered:
                     pending_render = self.render_thread.render(self.sim.model, self.sim.qpos(),
                                                                self.scene.lane_offsets, SideCamera())

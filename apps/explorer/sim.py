@@ -70,6 +70,7 @@ class LiveSim:
         self.events: collections.deque[str] = collections.deque(maxlen=20)
         self.resets = 0
         self.steps = 0
+        self.version = 0  # changes whenever the robots' state does (step or reset): viewers redraw on change
         self.sim_time = 0.0
         self.datas = [mujoco.MjData(self.model) for _ in range(lanes)]  # kinematics only, for the scene
         self.obs = env.reset()
@@ -103,6 +104,7 @@ class LiveSim:
             self.obs = self.env.reset()
             self._apply_commands()
             self.history.clear()
+            self.version += 1
             if note:
                 self.events.append(note)
 
@@ -114,22 +116,21 @@ class LiveSim:
     def step(self) -> StepRecord:
         """One control step of every lane. A physics blow-up or a bad action resets that robot and is reported in
         `events`; an exception from the env resets all robots. The loop itself never raises for physics."""
+        # The whole step holds the lock: GUI threads that set commands or reset must not touch the env mid-step.
         with self.lock:
             w = self.preferences.astype(np.float32)
-            obs = self.obs
-        try:
-            actions = self.policy.act(obs, w)
-            obs, objectives, costs, terminated, truncated, info = self.env.step(actions)
-        except (FloatingPointError, ValueError, RuntimeError) as exc:
-            self.resets += 1
-            self.reset(f"t={self.sim_time:.1f}s: simulation error ({type(exc).__name__}: {exc}); robots reset")
-            objectives = np.zeros((self.lanes, self.num_objectives), np.float32)
-            costs = np.zeros((self.lanes, self.num_constraints), np.float32)
-            terminated = np.ones(self.lanes, bool)
-            info = {}
-            actions = np.zeros_like(self.last_actions)
-        with self.lock:
-            self.obs = obs
+            try:
+                actions = self.policy.act(self.obs, w)
+                obs, objectives, costs, terminated, truncated, info = self.env.step(actions)
+                self.obs = obs
+            except (FloatingPointError, ValueError, RuntimeError) as exc:
+                self.resets += 1
+                self.reset(f"t={self.sim_time:.1f}s: simulation error ({type(exc).__name__}: {exc}); robots reset")
+                objectives = np.zeros((self.lanes, self.num_objectives), np.float32)
+                costs = np.zeros((self.lanes, self.num_constraints), np.float32)
+                terminated = np.ones(self.lanes, bool)
+                info = {}
+                actions = np.zeros_like(self.last_actions)
         self.last_actions = actions
         for flag, what in (("physics_reset", "physics blew up"), ("invalid_action", "policy gave NaN/inf actions")):
             rows = np.flatnonzero(np.asarray(info.get(flag, np.zeros(self.lanes, bool))))
@@ -141,6 +142,7 @@ class LiveSim:
         for k in fell:
             self.events.append(f"t={self.sim_time:.1f}s: robot {k + 1} fell; reset")
         self.steps += 1
+        self.version += 1
         self.sim_time += self.control_dt
         record = StepRecord(self.sim_time, np.asarray(objectives, np.float64), np.asarray(costs, np.float64),
                             np.asarray(self.env.foot_contacts, bool).copy(),
