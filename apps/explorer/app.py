@@ -156,7 +156,7 @@ class ExplorerApp:
                 handle.on_update(self._on_command)
             self._on_command(None)
             self.gui_pause = gui.add_checkbox("Pause", initial_value=False)
-            self.gui_pause.on_update(lambda e: setattr(self, "paused", bool(self.gui_pause.value)))
+            self.gui_pause.on_update(lambda e: self._set_paused(bool(self.gui_pause.value)))
             self.gui_step = gui.add_button("Step (while paused)")
             self.gui_step.on_click(lambda e: self._request_step())
             self.gui_reset = gui.add_button("Reset robots")
@@ -176,7 +176,7 @@ class ExplorerApp:
 
         with gui.add_folder("Live"):
             self.gui_constraints = gui.add_html(self._constraint_html())
-            self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(), title="Objectives per step (robot 1)",
+            self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(), title="Objectives per step (robot being edited)",
                                               aspect=2.0)
             self.gui_contact_plot = gui.add_uplot(*self._contact_plot_data(), title="Foot contact vs gait "
                                                   "reference (dashed)", aspect=2.0)
@@ -196,7 +196,8 @@ class ExplorerApp:
             self._refresh_front(force=True)
 
         with gui.add_folder("Record"):
-            self.gui_rec_seconds = gui.add_slider("Last N seconds", min=1.0, max=self.config.record_seconds,
+            self.gui_rec_seconds = gui.add_slider("Last N seconds", min=min(1.0, self.config.record_seconds),
+                                                  max=self.config.record_seconds,
                                                   step=1.0, initial_value=min(5.0, self.config.record_seconds))
             self.gui_rec_format = gui.add_dropdown("Format", ("mp4", "gif"), initial_value="mp4")
             self.gui_rec_button = gui.add_button("Save recording")
@@ -264,7 +265,12 @@ class ExplorerApp:
                              yaw=float(self.gui_yaw.value), stand=bool(self.gui_stand.value))
 
     def _request_step(self) -> None:
-        self._step_requests += 1
+        if self.paused:  # steps asked for while running would otherwise all fire at the next pause
+            self._step_requests += 1
+
+    def _set_paused(self, paused: bool) -> None:
+        self._step_requests = 0
+        self.paused = paused
 
     def _request_rebuild(self, run_index: int, lanes: int) -> None:
         self._rebuild = (run_index, lanes)

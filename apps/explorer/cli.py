@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from apps.explorer.runs import ExplorerError, load_run, load_runs
 
+    for name in ("record_seconds", "render_hz"):
+        if not getattr(args, name) > 0:
+            print(f"legged-cmorl explore: --{name.replace('_', '-')}: expected a positive number, got "
+                  f"{getattr(args, name)}", file=sys.stderr)
+            return 2
+
     try:
         from legged_cmorl.envs import list_tasks
 
