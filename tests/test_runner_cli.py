@@ -80,3 +80,8 @@ def test_bad_input_gets_a_clear_error_and_writes_nothing(tmp_path, capsys):
     assert "not a readable checkpoint" in capsys.readouterr().err
     assert _files(run) == before
     assert json.loads((run / "config.json").read_text())["run"]["iterations"] == 1
+
+
+def test_ppo_lag_is_dispatched_to_the_baseline_runner(tmp_path, capsys):
+    assert main(["train", "--algo", "ppo-lag", "--resume", str(tmp_path)]) == 2
+    assert "ppo-lag baseline cannot continue a run" in capsys.readouterr().err

@@ -6,6 +6,7 @@ import json
 import os
 import signal
 
+import numpy as np
 import pytest
 import torch
 
@@ -155,3 +156,24 @@ def test_fixed_preferences_are_validated_against_the_env(tmp_path):
         with pytest.raises(ValueError, match=f"comoga.fixed_preferences.*{match}"):
             Session.new(config, tmp_path / "run", env_factory=analytic_factory())
         assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("algo", ["ls", "lag", "cagrad-lag"])
+def test_baseline_step_rules_train_and_resume(tmp_path, algo):
+    config = small_config(2)
+    apply_overrides(config, [f"run.algo={algo}", "comoga.multiplier_lr=1.0"])
+    session = Session.new(config, tmp_path / "run", env_factory=analytic_factory())
+    session.run(progress=False)
+    rows = read_metrics(tmp_path / "run")
+    assert all(np.isfinite(r["kl_old_new"]) and r["kl_old_new"] > 0 for r in rows)
+    payload = load_checkpoint(tmp_path / "run")
+    assert payload["algo"] == algo
+    if algo != "ls":  # cost a_y ~ N(0, 1) at first: mean above -inf, so lambda = max(0, lr * (c - 0.5)) is exact
+        lam = payload["trainer_state"]["updater"]["multipliers"]
+        expected = 0.0
+        for row in rows:
+            expected = max(0.0, expected + 1.0 * (row["costs/height"] - 0.5))
+        assert abs(float(lam[0]) - expected) < 1e-5
+    resumed = Session.resume(tmp_path / "run", iterations=3, env_factory=analytic_factory())
+    assert resumed.trainer.updater.algo == algo
+    resumed.run(progress=False)

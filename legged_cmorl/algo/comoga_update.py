@@ -40,10 +40,26 @@ from legged_cmorl.runner.config import ComogaConfig
 AggregateFn = Callable[..., Any]
 
 
-def _default_aggregate() -> AggregateFn:
-    from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
+ALGOS = ("comoga", "ls", "lag", "cagrad-lag")  # step rules this updater drives (ppo-lag is legged_cmorl.baselines)
+LAGRANGIAN_ALGOS = ("lag", "cagrad-lag")
 
-    return aggregate
+
+def step_rule(algo: str, multipliers: torch.Tensor | None = None) -> AggregateFn:
+    """The per-preference step: CoMOGA's `aggregate`, or a baseline rule of `legged_cmorl.algo.aggregators` (same
+    inputs; the Lagrangian ones also take the current multipliers)."""
+    if algo == "comoga":
+        from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
+
+        return aggregate
+    from legged_cmorl.algo import aggregators
+
+    if algo == "ls":
+        return aggregators.ls_step
+    if algo == "lag":
+        return lambda *a, **k: aggregators.lag_step(*a, **k, multipliers=multipliers)
+    if algo == "cagrad-lag":
+        return lambda *a, **k: aggregators.cagrad_step(*a, **k, multipliers=multipliers)
+    raise ValueError(f"algo: expected one of {list(ALGOS)}, got {algo!r}")
 
 
 @dataclass
@@ -146,7 +162,8 @@ class ComogaUpdater:
 
     def __init__(self, actor: UniversalActor, reward_critic: MultiHeadCritic, cost_critic: MultiHeadCritic,
                  config: ComogaConfig, thresholds: np.ndarray, generator: torch.Generator,
-                 aggregate_fn: AggregateFn | None = None, objective_floor: np.ndarray | None = None) -> None:
+                 aggregate_fn: AggregateFn | None = None, objective_floor: np.ndarray | None = None,
+                 algo: str = "comoga") -> None:
         self.actor, self.reward_critic, self.cost_critic = actor, reward_critic, cost_critic
         self.config = config
         self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
@@ -157,6 +174,11 @@ class ComogaUpdater:
         self.terminal_cost_values = torch.full((len(self.thresholds),), config.fall_cost * scale)
         self.generator = generator
         self.aggregate_fn = aggregate_fn
+        if algo not in ALGOS:
+            raise ValueError(f"algo: expected one of {list(ALGOS)}, got {algo!r}")
+        self.algo = algo
+        # Lagrange multipliers of the Lagrangian baselines: projected dual ascent on the per-step cost excess
+        self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init))
         self.reward_scale = ValueScale(num_objectives)
         self.cost_scale = ValueScale(len(self.thresholds))
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
@@ -167,13 +189,15 @@ class ComogaUpdater:
     def state_dict(self) -> dict[str, Any]:
         return {"actor_optimizer": self.actor_optimizer.state_dict(),
                 "critic_optimizer": self.critic_optimizer.state_dict(),
-                "reward_scale": self.reward_scale.state_dict(), "cost_scale": self.cost_scale.state_dict()}
+                "reward_scale": self.reward_scale.state_dict(), "cost_scale": self.cost_scale.state_dict(),
+                "multipliers": self.multipliers.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.reward_scale.load_state_dict(state["reward_scale"])
         self.cost_scale.load_state_dict(state["cost_scale"])
+        self.multipliers = state["multipliers"].clone()
 
     # ---------------------------------------------------------------- pieces
     @torch.no_grad()
@@ -342,7 +366,7 @@ class ComogaUpdater:
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
         c = self.config
-        aggregate = self.aggregate_fn or _default_aggregate()
+        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone())
         result = UpdateResult()
         tm = result.timings
         t0 = time.perf_counter()
@@ -397,6 +421,11 @@ class ComogaUpdater:
             if key.startswith(("cg_residual", "qp_solve_time", "kl_quadratic")):
                 m[f"step/{key}_max"] = float(np.max(vals))
         m["trust_region"] = c.max_kl
+        if self.algo in LAGRANGIAN_ALGOS:  # after this update's steps: the new value applies from the next one
+            excess = rollout.costs.reshape(-1, rollout.costs.shape[-1]).mean(0) - self.thresholds
+            self.multipliers = (self.multipliers + c.multiplier_lr * excess).clamp_min(0.0)
+            for k, value in enumerate(self.multipliers.tolist()):
+                m[f"multipliers/{k}"] = value
         cost_values = torch.stack([g.cost_value for g in groups]).mean(0)
         for k, value in enumerate(cost_values.tolist()):
             m[f"cost_estimate/{k}"] = value

@@ -15,7 +15,8 @@ from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
-    parser.add_argument("--algo", default=None, help="training algorithm (comoga)")
+    parser.add_argument("--algo", default=None,
+                        help="comoga (default) or a baseline: ls, lag, cagrad-lag (this trainer), ppo-lag (rsl_rl)")
     parser.add_argument("--iterations", type=int, default=None, help="total training iterations (also on --resume)")
     parser.add_argument("--num-envs", type=int, default=None, help="parallel environments")
     parser.add_argument("--seed", type=int, default=None, help="random seed")
@@ -40,6 +41,10 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
 def main(args: argparse.Namespace) -> int:
     from legged_cmorl.runner.session import RunDirError, Session
 
+    if args.algo == "ppo-lag":  # stock rsl_rl PPO-Lagrangian: its own runner (legged_cmorl.baselines)
+        from legged_cmorl.baselines import main_from_train_args
+
+        return int(main_from_train_args(args))
     try:
         if args.resume is not None:
             fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,

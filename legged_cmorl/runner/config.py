@@ -68,6 +68,10 @@ class ComogaConfig:
     max_grad_norm: float = 1.0
     # floor of the policy std after distillation (keeps exploration from collapsing to zero)
     min_std: float = 0.05
+    # Lagrangian baselines only (run.algo lag / cagrad-lag): lambda <- max(0, lambda + lr * (mean cost - d)) per
+    # iteration, per-step units, as the ppo-lag baseline; their cost gradients b_k are those CoMOGA gets
+    multiplier_lr: float = 0.05
+    multiplier_init: float = 0.0
 
 
 @dataclass
@@ -207,7 +211,10 @@ def validate(config: TrainConfig) -> None:
         (run.steps_per_env >= 1, "run.steps_per_env", "an integer >= 1", run.steps_per_env),
         (run.save_interval >= 1, "run.save_interval", "an integer >= 1", run.save_interval),
         (run.torch_threads >= 1, "run.torch_threads", "an integer >= 1", run.torch_threads),
-        (run.algo in ("comoga",), "run.algo", "'comoga' (baselines are not built yet)", run.algo),
+        (run.algo in ("comoga", "ls", "lag", "cagrad-lag"), "run.algo",
+         "one of comoga, ls, lag, cagrad-lag (ppo-lag: `legged-cmorl train --algo ppo-lag`)", run.algo),
+        (c.multiplier_lr >= 0 and c.multiplier_init >= 0, "comoga.multiplier_lr/multiplier_init", "numbers >= 0",
+         (c.multiplier_lr, c.multiplier_init)),
         (0.0 < c.gamma < 1.0, "comoga.gamma", "a number in (0, 1)", c.gamma),
         (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
         (c.fall_cost >= 0.0, "comoga.fall_cost", "a number >= 0", c.fall_cost),

@@ -58,7 +58,7 @@ class Trainer:
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.updater = ComogaUpdater(self.actor, self.reward_critic, self.cost_critic, c,
-                                     env.constraint_thresholds, self.generator, aggregate_fn, floor)
+                                     env.constraint_thresholds, self.generator, aggregate_fn, floor, run.algo)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints)
         self.slices = group_slices(env.num_envs, c.num_groups)
