@@ -34,7 +34,7 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-back
 class Browser:
     """One headless Chromium with a fresh profile, and a CDP session on its page."""
 
-    def __init__(self, url: str, width: int = 1000, height: int = 700) -> None:
+    def __init__(self, url: str, width: int = 900, height: int = 640) -> None:
         exe = shutil.which("chromium") or shutil.which("chromium-browser")
         if exe is None:
             pytest.fail("chromium not found: the browser tests need it (apt-get install -y chromium)")
@@ -159,11 +159,25 @@ def _slider(browser: Browser, label: str):
     return browser.js(f"({FIND_SLIDER})({json.dumps(label)})")
 
 
+def _settled(browser: Browser, expression: str, timeout: float = 45.0):
+    """An element's position once it has stopped moving (two reads 0.3 s apart agree): while the page fills in,
+    panels above it grow and a click at a stale position would hit something else."""
+    deadline = time.time() + timeout
+    last = browser.wait_for(expression, timeout)
+    while time.time() < deadline:
+        time.sleep(0.3)
+        now = browser.wait_for(expression, timeout)
+        if now == last:
+            return now
+        last = now
+    return last
+
+
 def _click_button(browser: Browser, text: str, done, attempts: int = 3) -> bool:
     """Click the button labelled `text` until `done()` holds: a page still loading can move it between the
     position query and the click (a user would just click again)."""
     for _ in range(attempts):
-        where = browser.wait_for(f"({FIND_BUTTON})({json.dumps(text)})")
+        where = _settled(browser, f"({FIND_BUTTON})({json.dumps(text)})")
         browser.click(where["x"], where["y"])
         if _wait(done, 10.0):
             return True
@@ -189,7 +203,7 @@ def app(tmp_path_factory):
         "task": "quadruped", "objective_names": ["velocity_tracking", "energy_efficiency"],
         "constraint_names": ["foot_contact", "balance", "height"], "thresholds": [0.4, 0.025, 0.025],
         "objective_bounds": {"min": [0, 0], "max": [1, 1]}, "points": points, "metrics": {"hypervolume": 0.42}}))
-    app = ExplorerApp(load_runs([str(run_dir)]), AppConfig(port=0, lanes=1, render_hz=8.0, scene_hz=15.0)).start()
+    app = ExplorerApp(load_runs([str(run_dir)]), AppConfig(port=0, lanes=1, render_hz=5.0, scene_hz=10.0, plot_hz=2.0)).start()
     yield app
     app.stop()
 
@@ -213,7 +227,7 @@ def test_moving_the_trade_off_slider_changes_preference_action_and_frame(app, br
     frame_before, version_before = app.last_frame.copy(), app.frame_version
     src_before = browser.js(SIDE_VIEW_SRC)
 
-    track = _slider(browser, label)
+    track = _settled(browser, f"({FIND_SLIDER})({json.dumps(label)})")
     browser.click(track["left"] + 0.8 * track["width"], track["y"])
 
     assert _wait(lambda: abs(app.sim.preferences[0][1] - 0.8) < 0.03), app.sim.preferences[0]
@@ -258,7 +272,7 @@ def test_choosing_a_front_point_moves_the_sliders(app, browser):
     browser.wait_for(f"({FIND_SELECT})('Go to front point') !== null", timeout=40)
     target = app.run.front.points[3].preference  # (0.25, 0.75) in this run's hand-made front
     for _ in range(3):  # open the menu, pick point 3 (retry if the page moved under the pointer)
-        where = browser.js(f"({FIND_SELECT})('Go to front point')")
+        where = _settled(browser, f"({FIND_SELECT})('Go to front point')")
         browser.click(where["x"], where["y"])
         try:
             option = browser.wait_for(f"({FIND_OPTION})('3:')", timeout=8)
