@@ -85,3 +85,16 @@ def test_bad_input_gets_a_clear_error_and_writes_nothing(tmp_path, capsys):
 def test_ppo_lag_is_dispatched_to_the_baseline_runner(tmp_path, capsys):
     assert main(["train", "--algo", "ppo-lag", "--resume", str(tmp_path)]) == 2
     assert "ppo-lag baseline cannot continue a run" in capsys.readouterr().err
+
+
+def test_bench_update_reports_the_split_and_the_ppo_baseline(capsys):
+    assert main(["bench", "update", "--num-envs", "16", "--steps", "4", "--iterations", "1", "--warmup", "0",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    parts = ("rollout", "critic", "gradients", "fisher_cg", "qp", "distillation", "update_other")
+    assert all(out["comoga_s"][p] >= 0 for p in parts)
+    assert sum(out["comoga_s"][p] for p in parts) <= out["comoga_s"]["iteration"] * 1.01
+    assert out["ppo_s"]["rollout"] > 0 and out["ppo_s"]["update"] > 0
+    ratio = out["comoga_s"]["iteration"] / out["ppo_s"]["iteration"]
+    assert abs(out["ratio_iteration_comoga_over_ppo"] - ratio) < 1e-9
+    assert out["batch"] == 64 and out["qp_fraction_of_iteration"] < 1
