@@ -323,6 +323,8 @@ class ExplorerApp:
             return
         k = int(str(self.gui_front_pick.value).split(":")[0])
         self._set_w(self.run.front.points[k].preference)
+        # Back to "—" so the same point can be chosen again later; the plot's ring shows where w now is.
+        self._synced(lambda: setattr(self.gui_front_pick, "value", "—"))
 
     # ---- live plots
     def _objective_plot_data(self):
