@@ -85,6 +85,7 @@ def plot_learning_curves(curves: dict[str, list[dict[str, np.ndarray]]], objecti
             ax.axhline(threshold, color="black", linestyle="--", linewidth=1, label="threshold")
         ax.set_title(label, fontsize=10)
         ax.set_xlabel("env steps")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("mean per step")
     handles, labels = axes[0][-1].get_legend_handles_labels()
