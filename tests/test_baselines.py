@@ -182,3 +182,27 @@ def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_sc
     with pytest.raises(ValueError, match="task"):
         train_ppo_lag("no-such-task", iterations=1, num_envs=4, run_dir=tmp_path / "x", console=None)
     assert not (tmp_path / "x").exists()  # nothing written for a bad task
+
+
+def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys) -> None:
+    """`legged-cmorl train --algo ppo-lag ...` hands its parsed arguments to `main_from_train_args`."""
+    import argparse
+
+    from legged_cmorl.baselines import main_from_train_args
+    from legged_cmorl.runner.cli import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    run_dir = tmp_path / "run"
+    args = parser.parse_args(["--algo", "ppo-lag", "--iterations", "1", "--num-envs", "4", "--seed", "3",
+                              "--run-dir", str(run_dir), "--set", "steps_per_env=4", "--no-progress"])
+    assert main_from_train_args(args) == 0
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["run"]["seed"] == 3 and config["run"]["num_envs"] == 4 and config["run"]["steps_per_env"] == 4
+    assert "done: 1 iterations" in capsys.readouterr().err
+    assert main_from_train_args(parser.parse_args(["--algo", "ppo-lag", "--run-dir", str(run_dir)])) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert main_from_train_args(parser.parse_args(["--algo", "ppo-lag", "--resume", str(run_dir)])) == 2
+    assert "--resume" in capsys.readouterr().err
+    bad = parser.parse_args(["--algo", "ppo-lag", "--run-dir", str(tmp_path / "b"), "--set", "ppo_lag.gamma=2"])
+    assert main_from_train_args(bad) == 2 and "ppo_lag.gamma" in capsys.readouterr().err
