@@ -70,7 +70,8 @@ class PreferenceLagrangianVecEnv(RslRlVecEnv):
         self._pref_block = self._sample(self.num_envs)
         raw = self._obs["policy"][:, : env.obs_dim].cpu().numpy()
         self._obs = self._with_preference(raw)
-        self.cfg = {"task": env.task, "overrides": env.overrides, "preference": f"per env, Dirichlet({dirichlet_alpha})",
+        self.cfg = {"task": env.task, "overrides": env.overrides,
+                    "preference": f"per env, Dirichlet({dirichlet_alpha})",
                     "multipliers": "Lagrangian, updated per iteration"}
         self.iteration = 0
         self._step_in_iteration = 0

@@ -81,9 +81,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algos", type=_algos, default=list(ALGOS), help=f"methods (default {','.join(ALGOS)})")
     parser.add_argument("--num-envs", type=_positive, default=512, help="parallel envs of every method (default 512)")
     parser.add_argument("--steps-per-env", type=_positive, default=24, help="rollout steps per iteration (default 24)")
-    parser.add_argument("--grid", type=_at_least_two, default=None, help="evaluation preference points per simplex edge")
+    parser.add_argument("--grid", type=_at_least_two, default=None,
+                        help="evaluation preference points per simplex edge (default: eval's)")
     parser.add_argument("--episodes", type=_positive, default=4, help="evaluation episodes per preference (default 4)")
-    parser.add_argument("--horizon", type=_positive_float, default=10.0, help="evaluation seconds per episode (default 10)")
+    parser.add_argument("--horizon", type=_positive_float, default=10.0,
+                        help="evaluation seconds per episode (default 10)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/bench-learn-<time>)")
     parser.add_argument("--force", action="store_true", help="replace runs already in OUT/runs")
     parser.add_argument("--json", action="store_true", help="print the result document as JSON")
