@@ -63,10 +63,15 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.evaluate.evaluation import evaluate, write_outputs
     from legged_cmorl.evaluate.report import format_table
     from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
+    from legged_cmorl.baselines import is_baseline_run, subject_from_baseline_run
     from legged_cmorl.evaluate.subjects import subject_from_run
 
     try:
-        subject = subject_from_run(args.run_dir)
+        # Every method is scored by the same code: rsl_rl baseline runs get their own loader, nothing else differs.
+        if is_baseline_run(args.run_dir):
+            subject = subject_from_baseline_run(args.run_dir)
+        else:
+            subject = subject_from_run(args.run_dir)
         commands = None
         episodes = args.episodes
         if args.command:
