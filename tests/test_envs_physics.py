@@ -273,3 +273,18 @@ def test_observation_terms_follow_documented_formulas():
     np.testing.assert_allclose(t["gait_phase"], [0.0, 1.0], atol=1e-7)  # t = 0 at an episode's start
     assert [term.name for term in env.obs_layout] == ["base_ang_vel", "projected_gravity", "command", "joint_pos",
                                                       "joint_vel", "last_action", "gait_phase"]
+
+
+def test_frozen_commands_survive_automatic_resets():
+    env = make("quadruped", num_envs=2, seed=0, episode_length_s=0.06, **EXACT)
+    env.reset()
+    env.set_commands([[0.7, 0.0, 0.1], [0.0, 0.0, 0.0]])
+    for _ in range(4):  # crosses an episode end (3 steps)
+        _, _, _, _, trunc, _ = env.step(np.zeros((2, 12), np.float32))
+    np.testing.assert_allclose(env.commands, [[0.7, 0.0, 0.1], [0.0, 0.0, 0.0]], rtol=1e-6)
+    resampling = make("quadruped", num_envs=2, seed=0, episode_length_s=0.06, randomize=False)
+    resampling.reset()
+    resampling.set_commands([0.7, 0.0, 0.1])
+    for _ in range(3):
+        resampling.step(np.zeros((2, 12), np.float32))
+    assert not np.allclose(resampling.commands, [0.7, 0.0, 0.1])  # a new episode draws new commands

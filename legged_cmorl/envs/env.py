@@ -183,11 +183,11 @@ class LocomotionEnv:
         if seed is not None:
             self._seed = int(seed)
             self.rng = np.random.default_rng(self._seed)
-        self._reset_envs(self._all)
+        self._reset_envs(self._all, new_commands=True)
         self._needs_reset = False
         return self.observe()
 
-    def _reset_envs(self, ids: np.ndarray) -> None:
+    def _reset_envs(self, ids: np.ndarray, new_commands: bool) -> None:
         n = len(ids)
         if n == 0:
             return
@@ -207,7 +207,8 @@ class LocomotionEnv:
         self.physics.reset(ids.astype(np.int32), qpos, qvel, ctrl)
         self.episode_step[ids] = 0
         self._last_action[ids] = 0.0
-        self._sample_commands(ids)
+        if new_commands:
+            self._sample_commands(ids)
 
     def _randomize_model(self, ids: np.ndarray) -> None:
         cfg, rng, n = self.config, self.rng, len(ids)
@@ -285,7 +286,8 @@ class LocomotionEnv:
         final_obs = obs.copy()
         if ended.any():
             ids = np.flatnonzero(ended)
-            self._reset_envs(ids)
+            # Frozen commands (resample_commands=False: evaluation, explorer) survive the automatic reset.
+            self._reset_envs(ids, new_commands=self.config.resample_commands)
             obs[ids] = self._obs(phys.qpos[ids], phys.qvel[ids], self._commands[ids], self._last_action[ids],
                                  self.gait_phase[ids])
             if unstable.any():
