@@ -73,12 +73,13 @@ def test_resume_drops_metrics_logged_after_the_checkpoint(tmp_path):
     assert [row["iteration"] for row in read_metrics(tmp_path / "run")] == [1, 2, 3]
 
 
-def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
+def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path, signum):
     session = Session.new(small_config(50), tmp_path / "run", env_factory=analytic_factory())
 
     def interrupt(metrics):
         if metrics["iteration"] == 3:
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signum)
 
     reached = session.run(progress=False, on_iteration=interrupt)
     assert session.interrupted and reached == 3

@@ -53,9 +53,13 @@ class _StopFlag:
     def __enter__(self) -> "_StopFlag":
         try:
             self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._previous_term = signal.signal(signal.SIGTERM, self._handle_term)  # `kill PID`: the same clean stop
         except ValueError:  # not in the main thread: no handler, Ctrl-C behaves as usual
             self._previous = None
         return self
+
+    def _handle_term(self, signum: int, frame: Any) -> None:
+        self.stop = True
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.stop = True
@@ -66,6 +70,7 @@ class _StopFlag:
     def __exit__(self, *exc: Any) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
+            signal.signal(signal.SIGTERM, self._previous_term)
 
 
 class Session:
