@@ -54,11 +54,14 @@ def ls_step(
     max_kl: float,
     cg_iters: int = 10,
     damping: float = 0.1,
+    *,
+    extend_to_boundary: bool = False,
 ) -> AggregateResult:
     """CoMOGA+LS: one objective g_w = w^T g under CoMOGA's trust region and cost handling."""
     g, b, m, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     scalarised = torch.as_tensor(w, dtype=g.dtype, device=g.device) @ g
-    res = aggregate(scalarised[None], b, m, [1.0], fisher_vp, max_kl, cg_iters, damping)
+    res = aggregate(scalarised[None], b, m, [1.0], fisher_vp, max_kl, cg_iters, damping,
+                    extend_to_boundary=extend_to_boundary)
     return _with_original_changes(res, g, b)
 
 
@@ -73,12 +76,14 @@ def lag_step(
     damping: float = 0.1,
     *,
     multipliers: Any,
+    extend_to_boundary: bool = False,
 ) -> AggregateResult:
     """CoMOGA+Lag: CoMOGA's rows on g_i - lambda^T b; margins are only validated (they drive the caller's lambda)."""
     g, b, _, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     lam = torch.as_tensor(_multipliers(multipliers, b.shape[0]), dtype=g.dtype, device=g.device)
     penalised = g - (lam @ b)[None] if b.shape[0] else g
-    res = aggregate(penalised, None, None, w, fisher_vp, max_kl, cg_iters, damping)
+    res = aggregate(penalised, None, None, w, fisher_vp, max_kl, cg_iters, damping,
+                    extend_to_boundary=extend_to_boundary)
     return _with_original_changes(res, g, b)
 
 

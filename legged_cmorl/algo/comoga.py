@@ -119,6 +119,7 @@ def aggregate(
     damping: float = 0.1,
     *,
     cg_rtol: float = 1e-10,
+    extend_to_boundary: bool = False,
 ) -> AggregateResult:
     """The CoMOGA step for one preference.
 
@@ -126,6 +127,13 @@ def aggregate(
     gradients of the costs' surrogates; con_margins [M]: J_Ck - d_k (> 0 violated -> recovery step); preference [N]
     on the simplex; fisher_vp: H v without damping, [D] -> [D] (or [K, D] -> [K, D] if it has ``.batched = True``,
     then the N + M CG solves share one product per iteration); max_kl: eps of 1/2 x^T H x <= eps.
+
+    extend_to_boundary: treat the QP solution as a *direction* and lengthen it to the trust-region boundary, but never
+    past a linearised cost constraint (so the result is still a feasible point of the same QP). The minimum-norm QP
+    solution asks each objective for only w_i of its best gain, so for a spread-out w it sits deep inside the region
+    (measured on the quadruped: KL 0.001-0.004 of a 0.01 region) and learning crawls; the authors' answer to the
+    reviewers says as much ("it is more meaningful to focus on the direction"). Off by default: then the step is
+    exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     n_obj, n_con = g.shape[0], b.shape[0]
@@ -134,7 +142,20 @@ def aggregate(
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
     plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl)
-    return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg)
+    return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
+                       margins=margins if extend_to_boundary else None)
+
+
+def boundary_scale(kl: float, max_kl: float, cost_change: np.ndarray, margins: np.ndarray) -> float:
+    """The factor s >= 1 that brings a step of quadratic KL `kl` to the region boundary, capped so that no cost row
+    satisfied at s = 1 (margin_k + s * change_k <= 0) is pushed past its linearised threshold."""
+    s = float(np.sqrt(max_kl / kl))
+    rising = cost_change > 0
+    held = margins + cost_change <= 0
+    caps = -margins[rising & held] / cost_change[rising & held]
+    if caps.size:
+        s = min(s, float(caps.min()))
+    return max(1.0, s)
 
 
 def finish_step(
@@ -147,8 +168,10 @@ def finish_step(
     n_obj: int,
     gram: np.ndarray,
     cg: Any,
+    margins: np.ndarray | None = None,
 ) -> AggregateResult:
-    """Assemble x = coefficients @ H^-1 rows, measure its quadratic KL with one FVP and shrink onto the region."""
+    """Assemble x = coefficients @ H^-1 rows, measure its quadratic KL with one FVP and shrink onto the region
+    (or, given the cost `margins`, extend it to the region: see `aggregate(extend_to_boundary=...)`)."""
     coeffs = torch.as_tensor(plan.coefficients, dtype=solutions.dtype, device=solutions.device)
     step = coeffs @ solutions
     kl = 0.0
@@ -160,6 +183,11 @@ def finish_step(
         scale = float(np.sqrt(max_kl / kl))
         step = step * scale
         kl = max_kl
+    elif margins is not None and kl > 0:
+        cost_change = (rows[n_obj:].double() @ step.double()).cpu().numpy()
+        scale = boundary_scale(kl, max_kl, cost_change, np.asarray(margins, dtype=np.float64))
+        step = step * scale
+        kl = kl * scale**2
     change = (rows.double() @ step.double()).cpu().numpy()
     e = np.sqrt(2.0 * max_kl * np.clip(np.diag(gram)[:n_obj], 0.0, None))
     return AggregateResult(

@@ -23,6 +23,8 @@ Choices the paper leaves open, made here **[ours]**:
 
 from __future__ import annotations
 
+import functools
+
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -44,21 +46,22 @@ ALGOS = ("comoga", "ls", "lag", "cagrad-lag")  # step rules this updater drives 
 LAGRANGIAN_ALGOS = ("lag", "cagrad-lag")
 
 
-def step_rule(algo: str, multipliers: torch.Tensor | None = None) -> AggregateFn:
+def step_rule(algo: str, multipliers: torch.Tensor | None = None, extend_to_boundary: bool = False) -> AggregateFn:
     """The per-preference step: CoMOGA's `aggregate`, or a baseline rule of `legged_cmorl.algo.aggregators` (same
-    inputs; the Lagrangian ones also take the current multipliers)."""
+    inputs; the Lagrangian ones also take the current multipliers). `extend_to_boundary` is the same step-length
+    rule for every QP-based method (CAGrad's step is on the boundary by construction)."""
     if algo == "comoga":
         from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
 
-        return aggregate
+        return functools.partial(aggregate, extend_to_boundary=extend_to_boundary)
     from legged_cmorl.algo import aggregators
 
     if algo == "ls":
-        return aggregators.ls_step
+        return functools.partial(aggregators.ls_step, extend_to_boundary=extend_to_boundary)
     if algo == "lag":
-        return lambda *a, **k: aggregators.lag_step(*a, **k, multipliers=multipliers)
+        return functools.partial(aggregators.lag_step, multipliers=multipliers, extend_to_boundary=extend_to_boundary)
     if algo == "cagrad-lag":
-        return lambda *a, **k: aggregators.cagrad_step(*a, **k, multipliers=multipliers)
+        return functools.partial(aggregators.cagrad_step, multipliers=multipliers)
     raise ValueError(f"algo: expected one of {list(ALGOS)}, got {algo!r}")
 
 
@@ -366,7 +369,7 @@ class ComogaUpdater:
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
         c = self.config
-        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone())
+        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone(), c.extend_to_boundary)
         result = UpdateResult()
         tm = result.timings
         t0 = time.perf_counter()

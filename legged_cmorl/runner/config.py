@@ -50,6 +50,9 @@ class ComogaConfig:
     fixed_preferences: list[list[float]] = field(default_factory=list)
     # local region 1/2 dtheta^T H dtheta <= max_kl
     max_kl: float = 0.01
+    # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
+    # (legged_cmorl.algo.comoga.aggregate); the bare minimum-norm step measured 0.001-0.004 KL and did not walk
+    extend_to_boundary: bool = True
     cg_iters: int = 10
     damping: float = 0.05
     # fraction of each group's states used for Fisher-vector products (TRPO-style subsampling; gradients use all)

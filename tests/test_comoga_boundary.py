@@ -1,0 +1,66 @@
+"""`aggregate(extend_to_boundary=True)`: the QP solution taken as a direction and lengthened to the trust region.
+
+Checked against the independent primal solve of tests/test_comoga.py: same direction, quadratic KL on the boundary
+unless a linearised cost row stops it first, and then exactly on that row; every QP constraint still holds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from legged_cmorl.algo.comoga import aggregate
+from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference
+
+
+def run_extended(h, g, b, m, w):
+    d = h.shape[0]
+    return aggregate(torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor(w),
+                     matrix_fvp(h - DAMP * np.eye(d)), EPS, 3 * d, DAMP, extend_to_boundary=True)
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_extended_step_is_the_qp_direction_on_the_boundary_and_still_feasible(seed):
+    n, mcount, d = 1 + seed % 3, seed % 4, 6 + seed % 10
+    h, g, b, m, w = instance(seed, n, mcount, d)
+    recovery = bool(np.any(m > 0))
+    if not linear_feasible(h, g, b, m, w, recovery):
+        pytest.skip("infeasible linearisation: the fallbacks are covered in tests/test_comoga.py")
+    ref, _ = primal_reference(h, g, b, m, w)
+    step = run_extended(h, g, b, m, w).step.numpy()
+
+    cosine = step @ ref / (np.linalg.norm(step) * np.linalg.norm(ref))
+    assert cosine == pytest.approx(1.0, abs=1e-6)
+    assert np.linalg.norm(step) >= np.linalg.norm(ref) * (1 - 1e-6)  # never shorter than the QP's own step
+
+    kl = 0.5 * step @ h @ step
+    assert kl <= EPS * (1 + 1e-6)
+    cost_after = m + b @ step
+    satisfied_before = m + b @ ref <= 1e-9
+    assert np.all(cost_after[satisfied_before] <= 1e-7)  # no linearised cost row pushed past its threshold
+    if kl < EPS * (1 - 1e-6):  # stopped early: only a cost row that became tight may be the reason
+        assert np.any(np.isclose(cost_after[satisfied_before], 0.0, atol=1e-7))
+    if not recovery:
+        assert np.all(g @ step >= -1e-9)  # conflict-averse
+        if 0.5 * ref @ h @ ref < EPS * (1 - 1e-9):  # the QP's own step fitted the region: its shares still hold
+            e = np.sqrt(2 * EPS * np.einsum("id,de,ie->i", g, np.linalg.inv(h), g))
+            assert np.all(g @ step >= w * e - 1e-7)
+
+
+def test_spread_preference_step_reaches_the_region_that_the_bare_qp_step_leaves_unused():
+    """Two aligned objectives at w = (0.5, 0.5): the minimum-norm step uses a quarter of the region, the extended
+    one all of it, in the same direction."""
+    rng = np.random.default_rng(0)
+    d = 8
+    h = np.eye(d)
+    g = np.stack([np.ones(d), np.ones(d)]) + 0.01 * rng.normal(size=(2, d))
+    b = np.zeros((0, d))
+    m = np.zeros(0)
+    w = np.array([0.5, 0.5])
+    bare = aggregate(torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor(w),
+                     matrix_fvp(h - DAMP * np.eye(d)), EPS, 3 * d, DAMP)
+    extended = run_extended(h, g, b, m, w)
+    assert bare.kl_quadratic == pytest.approx(0.25 * EPS, rel=0.05)
+    assert extended.kl_quadratic == pytest.approx(EPS, rel=1e-6)
+    assert extended.scale == pytest.approx(np.sqrt(EPS / bare.kl_quadratic), rel=1e-6)
