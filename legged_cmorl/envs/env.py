@@ -16,8 +16,15 @@ import numpy as np
 from legged_cmorl.envs import terms
 from legged_cmorl.envs.config import TaskConfig
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
-from legged_cmorl.envs.physics import BatchPhysics, build_task_model
+from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
 from legged_cmorl.robots.spec import RobotSpec
+
+
+# Version of the `state_dict()` layout; load_state_dict refuses any other.
+STATE_FORMAT = 1
+_STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_reset", "episode_step", "commands",
+               "last_action", "physics"}
+_NO_EFFECT = ("num_threads",)  # config fields a restored env may change: they do not alter any result
 
 
 def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -302,6 +309,76 @@ class LocomotionEnv:
             ids = np.flatnonzero(due)
             kick = self.rng.uniform(-self.config.push_vel, self.config.push_vel, (len(ids), 2))
             self.physics.qvel[ids, 0:2] += kick
+
+    # -- exact resume -----------------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides the future steps, as numpy arrays and JSON-able values (`torch.save` stores it).
+
+        That is the generator, the episode step counters (which also time the gait phase, the command resamples
+        and the pushes), the commands, the last actions, and the physics batch (`BatchPhysics.state_dict`: every
+        env's MuJoCo state row with its solver warm-start, and the randomised model fields). A fresh env of the same
+        task, overrides and num_envs that loads it steps exactly as this one would (docs/training.md).
+        """
+        return {
+            "format": STATE_FORMAT,
+            "task": self.task,
+            "num_envs": self.num_envs,
+            "config": self.config.to_dict(),
+            "seed": self._seed,
+            "rng": self.rng.bit_generator.state,
+            "needs_reset": self._needs_reset,
+            "episode_step": self.episode_step.copy(),
+            "commands": self._commands.copy(),
+            "last_action": self._last_action.copy(),
+            "physics": self.physics.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore `state_dict()` of an env with this task, overrides and num_envs; ValueError naming a bad field.
+
+        Everything is checked before anything changes, so a refused state leaves this env as it was.
+        """
+        check_keys(state, _STATE_KEYS, "env_state")
+        if state["format"] != STATE_FORMAT:
+            raise ValueError(f"env_state.format: expected {STATE_FORMAT}, got {state['format']!r}")
+        if state["task"] != self.task:
+            raise ValueError(f"env_state.task: expected {self.task!r} (this env), got {state['task']!r}")
+        if state["num_envs"] != self.num_envs:
+            raise ValueError(f"env_state.num_envs: expected {self.num_envs} (this env), got {state['num_envs']!r}")
+        mine = self.config.to_dict()
+        theirs = state["config"]
+        if not isinstance(theirs, dict):
+            raise ValueError(f"env_state.config: expected the task config as a dict, got {type(theirs).__name__}")
+        for key in sorted(set(mine) | set(theirs)):
+            if key not in _NO_EFFECT and mine.get(key) != theirs.get(key):
+                raise ValueError(f"env_state.config.{key}: expected {mine.get(key)!r} (this env), "
+                                 f"got {theirs.get(key)!r}")
+        rng = np.random.Generator(type(self.rng.bit_generator)())
+        try:
+            rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"env_state.rng: expected a {type(self.rng.bit_generator).__name__} state "
+                             f"(Generator.bit_generator.state), got {state['rng']!r}: {exc}") from exc
+        if not isinstance(state["needs_reset"], (bool, np.bool_)):
+            raise ValueError(f"env_state.needs_reset: expected true or false, got {state['needs_reset']!r}")
+        if isinstance(state["seed"], bool) or not isinstance(state["seed"], (int, np.integer)):
+            raise ValueError(f"env_state.seed: expected an integer, got {state['seed']!r}")
+        B = self.num_envs
+        steps = check_array(state["episode_step"], "env_state.episode_step", (B,), np.integer)
+        if np.any(steps < 0) or np.any(steps > self.max_episode_steps):
+            raise ValueError(f"env_state.episode_step: expected counts in [0, {self.max_episode_steps}]")
+        commands = check_array(state["commands"], "env_state.commands", (B, 3), np.floating)
+        last_action = check_array(state["last_action"], "env_state.last_action", (B, self.action_dim), np.floating)
+        if not (np.all(np.isfinite(commands)) and np.all(np.isfinite(last_action))):
+            raise ValueError("env_state.commands / last_action: expected finite values")
+
+        self.physics.load_state_dict(state["physics"], "env_state.physics")
+        self.rng = rng
+        self._seed = int(state["seed"])
+        self._needs_reset = bool(state["needs_reset"])
+        self.episode_step[:] = steps  # in place: wrappers may hold these arrays
+        self._commands[:] = commands
+        self._last_action = last_action.astype(np.float64)  # step() rebinds it too
 
     def close(self) -> None:
         self.physics = None  # releases the batch's thread pool

@@ -12,6 +12,7 @@ a `contact` sensor ("found") per foot geom against the floor and one per termina
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -93,11 +94,15 @@ class BatchPhysics:
         self._dof = _as_slice(dof)
         self._act = _as_slice(act)
         self._out: dict | None = None  # reused record buffers
+        # After load_state_dict: the saved foot contacts, per env, until that env's next call (see foot_contacts_now).
+        self._held_contacts: np.ndarray | None = None
+        self._held: np.ndarray | None = None
         self.home_key = model.key("home").id if _has_key(model, "home") else -1  # reset keyframe, -1: qpos0
 
     # -- stepping -------------------------------------------------------------------------------------------
     def step(self) -> StepResult:
         """Advance every env `substeps` physics steps with the current ctrl; measure power, contacts, health."""
+        self._held_contacts = self._held = None  # every env gets fresh sensors
         qvel_before = self.qvel[:, self._dof].copy()
         self._out = self.batch.rollout(self.substeps, record=("qvel", "actuator_force", "sensordata"),
                                        out=self._out)
@@ -124,6 +129,7 @@ class BatchPhysics:
         """Reset envs `ids` (sorted int array) to the given state: clears time, warm-start, warnings, forces."""
         if len(ids) == 0:
             return
+        self._release_held(ids)
         self.batch.reset(ids, keyframe=self.home_key, stage=_STAGE_NONE)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
@@ -132,13 +138,94 @@ class BatchPhysics:
 
     def set_state(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Overwrite positions and velocities of envs `ids` (keeps time and ctrl) and recompute their sensors."""
+        self._release_held(ids)
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
         self.batch.forward(ids, stage=_STAGE_ACC)
 
     def foot_contacts_now(self) -> np.ndarray:
         """bool [B, F] from the sensors of the last call (after step: the last substep; after reset: the state)."""
-        return self._sensordata[:, self._foot] > 0
+        live = self._sensordata[:, self._foot] > 0
+        if self._held is None:
+            return live
+        return np.where(self._held[:, None], self._held_contacts, live)
+
+    def _release_held(self, ids: np.ndarray) -> None:
+        if self._held is not None:
+            self._held[ids] = False
+
+    # -- snapshot (exact resume) ----------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides this batch's future steps, as numpy arrays.
+
+        The batch keeps each env in its mjSTATE_INTEGRATION row (time, qpos, qvel, act, ctrl, the solver's
+        qacc_warmstart, applied forces, mocap...), so the rows plus the warning counters (a rising counter stops a
+        rollout) plus the per-env model fields (what domain randomisation wrote and what set_const derived from it)
+        fix every later call. The foot contacts of the last call are derived data a fresh batch cannot recompute
+        one substep behind the state, so they are saved as they are.
+        """
+        model = {}
+        for name in sorted(mjbatch.MODEL_FIELDS):
+            values = self.batch.expanded(name)
+            if values is not None:
+                model[name] = values.copy()
+        return {"state": self.batch.state.copy(), "warning": self._warning.copy(),
+                "foot_contacts": self.foot_contacts_now().copy(), "model": model}
+
+    def load_state_dict(self, state: dict[str, Any], where: str = "physics") -> None:
+        """Restore `state_dict()` of a batch of the same model and size; ValueError naming a bad field.
+
+        Randomised fields are written back and `set_const` rerun on every env (a fresh batch may have been
+        randomised differently in between), then every per-env field is checked bit for bit against the saved one.
+        """
+        B = self.num_envs
+        check_keys(state, {"state", "warning", "foot_contacts", "model"}, where)
+        rows = check_array(state["state"], f"{where}.state", (B, self.batch.nstate), np.float64)
+        warning = check_array(state["warning"], f"{where}.warning", self._warning.shape, np.integer)
+        nfoot = self._foot.stop - self._foot.start
+        contacts = check_array(state["foot_contacts"], f"{where}.foot_contacts", (B, nfoot), np.bool_)
+        model = state["model"]
+        if not isinstance(model, dict):
+            raise ValueError(f"{where}.model: expected a dict of per-env model fields, got {type(model).__name__}")
+        saved: dict[str, np.ndarray] = {}
+        for name, values in model.items():
+            if name not in mjbatch.MODEL_FIELDS:
+                raise ValueError(f"{where}.model.{name}: not a per-env MuJoCo model field")
+            shape, dtype = self._field_layout(name)
+            saved[name] = check_array(values, f"{where}.model.{name}", shape, dtype)
+        if not np.all(np.isfinite(rows)):
+            raise ValueError(f"{where}.state: expected finite values")
+
+        # Model first: a field expanded here but not in the saved batch goes back to the model's own value.
+        expanded_now = [n for n in sorted(mjbatch.MODEL_FIELDS) if self.batch.expanded(n) is not None]
+        nominal = {n: self._nominal(n) for n in expanded_now if n not in saved}
+        for name, values in {**nominal, **saved}.items():
+            self.batch.expand(name)[...] = values
+        if saved or nominal:
+            self.batch.set_const()
+        for name, values in {**nominal, **saved}.items():
+            now = self.batch.expanded(name)  # None: shared, the model's own value
+            if not np.array_equal(self._nominal(name) if now is None else now, values):
+                raise ValueError(f"{where}.model.{name}: set_const did not reproduce the saved values")
+        self.batch.state[...] = rows
+        self._warning[...] = warning
+        self._held_contacts = contacts.copy()
+        self._held = np.ones(B, dtype=bool)
+
+    def _field_layout(self, name: str) -> tuple[tuple[int, ...], np.dtype]:
+        """Shape and dtype of model field `name` expanded per env (MjOption fields are stored as float64 or int32)."""
+        if name.startswith("opt."):
+            template = np.asarray(getattr(self.model.opt, name[4:]))
+            dtype = np.dtype(np.float64) if template.dtype.kind == "f" else np.dtype(np.int32)
+            return (self.num_envs, *template.shape), dtype
+        template = getattr(self.model, name)
+        return (self.num_envs, *template.shape), template.dtype
+
+    def _nominal(self, name: str) -> np.ndarray:
+        """The model's own value of field `name`, repeated for every env."""
+        value = getattr(self.model.opt, name[4:]) if name.startswith("opt.") else getattr(self.model, name)
+        shape, dtype = self._field_layout(name)
+        return np.broadcast_to(np.asarray(value, dtype=dtype), shape)
 
     # -- domain randomisation -------------------------------------------------------------------------------
     def set_geom_friction(self, ids: np.ndarray, geom_ids: np.ndarray, mu: np.ndarray) -> None:
@@ -163,6 +250,27 @@ def _has_key(model: mujoco.MjModel, name: str) -> bool:
         return True
     except KeyError:
         return False
+
+
+def check_keys(state: Any, expected: set[str], where: str) -> None:
+    """`state` must be a dict with exactly the keys `expected`; ValueError naming `where` and the odd keys if not."""
+    if not isinstance(state, dict):
+        raise ValueError(f"{where}: expected a dict with keys {sorted(expected)}, got {type(state).__name__}")
+    missing, extra = expected - set(state), set(state) - expected
+    if missing or extra:
+        raise ValueError(f"{where}: expected keys {sorted(expected)}; missing {sorted(missing)}, "
+                         f"unexpected {sorted(extra)}")
+
+
+def check_array(value: Any, where: str, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    """`value` as an array of exactly `shape` whose dtype is of kind `dtype`; ValueError naming `where` if not."""
+    arr = np.asarray(value)
+    if arr.shape != tuple(shape):
+        raise ValueError(f"{where}: expected shape {tuple(shape)}, got {arr.shape} (was the state saved from an env "
+                         f"with another num_envs, task or robot?)")
+    if not np.issubdtype(arr.dtype, dtype):
+        raise ValueError(f"{where}: expected {getattr(dtype, '__name__', str(dtype))} values, got {arr.dtype}")
+    return arr
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
