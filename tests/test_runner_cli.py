@@ -17,32 +17,46 @@ SMALL = ["--num-envs", "16", "--set", "run.steps_per_env=8", "--set", "comoga.nu
          "--no-progress"]
 
 
+# Short episodes and fast timers, so the 4 x 8 steps per env cross time-outs, command resamples and pushes, and the
+# resume (at step 16) lands in the middle of episodes with randomised models.
+FAST_ENV = ["--set", "run.env_overrides.episode_length_s=0.2", "--set", "run.env_overrides.resample_s=0.1",
+            "--set", "run.env_overrides.push_interval_s=0.12"]
+
+
+def _numbers(rows):
+    """Metrics that must repeat exactly (timings do not)."""
+    return [{k: v for k, v in row.items() if "time" not in k and not k.startswith("perf/")} for row in rows]
+
+
 @pytest.mark.parametrize("task", ["quadruped", "biped"])
-def test_smoke_train_and_resume_on_legged_tasks(tmp_path, capsys, task):
-    from legged_cmorl.envs import LocomotionEnv
-
+def test_interrupted_and_resumed_legged_training_equals_the_uninterrupted_run(tmp_path, capsys, task):
     full, part = tmp_path / "full", tmp_path / "part"
-    assert main(["train", "--task", task, "--iterations", "3", "--run-dir", str(full), *SMALL]) == 0
-    assert main(["train", "--task", task, "--iterations", "2", "--run-dir", str(part), *SMALL]) == 0
+    args = ["train", "--task", task, "--num-envs", "32", *SMALL, *FAST_ENV]
+    assert main([*args, "--iterations", "4", "--run-dir", str(full)]) == 0
+    assert main([*args, "--iterations", "2", "--run-dir", str(part)]) == 0
     capsys.readouterr()
-    assert main(["train", "--resume", str(part), "--iterations", "3", "--no-progress"]) == 0
+    assert main(["train", "--resume", str(part), "--iterations", "4", "--no-progress"]) == 0
     err = capsys.readouterr().err
-    assert "resuming" in err and "iteration 2" in err
+    assert "resuming" in err and "iteration 2" in err and "not bit-exact" not in err
 
-    rows = read_metrics(part)
-    assert [r["iteration"] for r in rows] == [1, 2, 3]
-    for row in rows:
+    a, b = load_checkpoint(full), load_checkpoint(part)
+    assert a["iteration"] == b["iteration"] == 4 and b["task"] == task
+    assert b["constraint_names"] == ["foot_contact", "balance", "height"]
+    assert b["trainer_state"]["env_state"]["task"] == task
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), f"actor.{key}"
+    for critic in ("reward_critic", "cost_critic"):
+        for key, value in a["trainer_state"][critic].items():
+            assert torch.equal(value, b["trainer_state"][critic][key]), f"{critic}.{key}"
+    assert np.array_equal(a["trainer_state"]["obs"], b["trainer_state"]["obs"])
+
+    rows_a, rows_b = read_metrics(full), read_metrics(part)
+    assert [r["iteration"] for r in rows_b] == [1, 2, 3, 4]
+    assert _numbers(rows_a) == _numbers(rows_b)
+    for row in rows_b:
         assert np.isfinite(row["objectives/velocity_tracking"]) and np.isfinite(row["kl_old_new"])
         assert row["modes/normal"] + row["modes/recovery"] == 2
-    a, b = load_checkpoint(full), load_checkpoint(part)
-    assert a["iteration"] == b["iteration"] == 3 and b["task"] == task
-    assert b["constraint_names"] == ["foot_contact", "balance", "height"]
-    if hasattr(LocomotionEnv, "state_dict"):  # the env can restore its episodes: resume is bit-exact
-        for key, value in a["actor"].items():
-            assert torch.equal(value, b["actor"][key]), key
-    else:  # documented fallback: fresh episodes after resume, announced on stderr
-        assert "not bit-exact" in err
-        assert not b["trainer_state"]["env_state"]
+    assert all(row["episodes/ended"] > 0 for row in rows_b[1:])  # resets happened on both sides of the resume
 
 
 def _files(folder):
