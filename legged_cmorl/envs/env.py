@@ -4,7 +4,8 @@ The env is a thin coordinator: `BatchPhysics` steps MuJoCo for all envs in one C
 costs and references as numpy functions of batched state, `ObservationBuilder` makes the observation. Nothing in
 `step` loops over envs in Python. All randomness comes from one numpy Generator seeded at construction (or by
 `reset(seed=...)`), consumed in the same order on every run, and the physics batch is bit-identical at any thread
-count, so a seed fixes every episode.
+count, so a seed fixes every episode. `state_dict()` / `load_state_dict()` carry everything that decides the
+future steps, so a training run resumes bit-exactly.
 """
 
 from __future__ import annotations
@@ -336,7 +337,8 @@ class LocomotionEnv:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore `state_dict()` of an env with this task, overrides and num_envs; ValueError naming a bad field.
 
-        Everything is checked before anything changes, so a refused state leaves this env as it was.
+        Every field is checked before anything changes, so a refused state leaves this env as it was (the one
+        check after the change is the physics' bit-for-bit check of the re-derived model constants).
         """
         check_keys(state, _STATE_KEYS, "env_state")
         if state["format"] != STATE_FORMAT:
