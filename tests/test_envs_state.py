@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import io
 
-import mujoco
 import numpy as np
 import pytest
 import torch
@@ -103,18 +102,15 @@ def test_the_state_carries_what_decides_the_steps():
         a.step(actions[k])
     state = _saved(a)
 
-    cold = copy.deepcopy(state)
-    adr, size = a.physics.batch._component(int(mujoco.mjtState.mjSTATE_WARMSTART))
-    warm = cold["physics"]["state"][:, adr:adr + size]
-    assert warm.shape == (NUM_ENVS, a.model.nv) and np.any(warm != 0)
-    warm[...] = 0.0
     slippery = copy.deepcopy(state)
     slippery["physics"]["model"]["geom_friction"][:, :, 0] *= 0.5
-
     envs = {}
-    for name, variant in {"exact": state, "cold": cold, "slippery": slippery}.items():
+    for name, variant in {"exact": state, "cold": state, "slippery": slippery}.items():
         envs[name] = make("quadruped", num_envs=NUM_ENVS, seed=5, **long)
         envs[name].load_state_dict(variant)
+    warm = envs["cold"].physics.batch.bind("qacc_warmstart")  # a live view of the state rows
+    assert np.any(warm != 0)
+    warm[...] = 0.0
     for k in range(10, 30):
         a.step(actions[k])
         for env in envs.values():
