@@ -48,8 +48,10 @@ class ComogaConfig:
     # train on these preferences only (cycled over the groups) instead of sampling, e.g. [[1, 0]] for a
     # single-objective run; each must have one weight per objective and lie on the simplex
     fixed_preferences: list[list[float]] = field(default_factory=list)
-    # local region 1/2 dtheta^T H dtheta <= max_kl
-    max_kl: float = 0.01
+    # local region 1/2 dtheta^T H dtheta <= max_kl. 0.03, not TRPO's 0.01: each group's step comes from 1/P of the
+    # batch, so the P steps partly cancel in distillation; measured on the quadruped (docs/training.md) 0.03 moved the
+    # policy 0.010-0.013 KL per iteration (0.01: 0.003) and left recovery by iteration 72 (0.01: ~80)
+    max_kl: float = 0.03
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
     # (legged_cmorl.algo.comoga.aggregate); the bare minimum-norm step measured 0.001-0.004 KL and did not walk
     extend_to_boundary: bool = True
