@@ -8,26 +8,15 @@ with initial std 1, one torch thread. PPO's own settings are rsl_rl's defaults f
 from __future__ import annotations
 
 import json
-import typing
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from legged_cmorl.algo.modules import NetworkConfig
+from legged_cmorl.runner.config import ConfigError, RunConfig, apply_dotted_overrides, fill_sections
 
-class BaselineConfigError(ValueError):
-    """A bad baseline config key or value; the message names it and what was expected."""
 
-
-@dataclass
-class BaselineRunConfig:
-    task: str = "quadruped"
-    algo: str = "ppo-lag"
-    num_envs: int = 512
-    seed: int = 0
-    iterations: int = 800
-    steps_per_env: int = 24
-    save_interval: int = 50
-    torch_threads: int = 1
-    env_overrides: dict = field(default_factory=dict)
+# One error type for every config: the baselines take `--set` exactly as the CoMOGA trainer does.
+BaselineConfigError = ConfigError
 
 
 @dataclass
@@ -51,18 +40,11 @@ class PpoLagSettings:
 
 
 @dataclass
-class BaselineNetworkConfig:
-    actor_hidden: list[int] = field(default_factory=lambda: [128, 128])
-    critic_hidden: list[int] = field(default_factory=lambda: [128, 128])
-    activation: str = "elu"
-    init_std: float = 1.0
-
-
-@dataclass
 class PpoLagConfig:
-    run: BaselineRunConfig = field(default_factory=BaselineRunConfig)
+    # the run and network sections are the CoMOGA trainer's own, so "same budget, same networks" is one definition
+    run: RunConfig = field(default_factory=lambda: RunConfig(algo="ppo-lag"))
     ppo_lag: PpoLagSettings = field(default_factory=PpoLagSettings)
-    network: BaselineNetworkConfig = field(default_factory=BaselineNetworkConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -70,70 +52,12 @@ class PpoLagConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "PpoLagConfig":
         """Rebuild from config.json's sections (other top-level keys, e.g. "rsl_rl", are ignored)."""
-        config = cls()
-        for section in ("run", "ppo_lag", "network"):
-            for key, value in (data.get(section) or {}).items():
-                set_value(config, f"{section}.{key}", value)
-        validate(config)
-        return config
-
-
-def _keys(config: PpoLagConfig) -> list[str]:
-    return [f"{s.name}.{f.name}" for s in fields(config) for f in fields(getattr(config, s.name))]
-
-
-def _coerce(value: Any, kind: Any, name: str) -> Any:
-    if isinstance(value, str) and kind is not str:
-        try:
-            value = json.loads(value)
-        except json.JSONDecodeError:
-            raise BaselineConfigError(f"{name}: expected {kind}, got {value!r}") from None
-    origin = typing.get_origin(kind) or kind
-    ok = {
-        bool: isinstance(value, bool),
-        int: isinstance(value, int) and not isinstance(value, bool),
-        float: isinstance(value, (int, float)) and not isinstance(value, bool),
-        str: isinstance(value, str),
-        dict: isinstance(value, dict),
-        list: isinstance(value, list),
-    }.get(origin, True)
-    if not ok:
-        raise BaselineConfigError(f"{name}: expected {getattr(origin, '__name__', origin)}, got {value!r}")
-    return float(value) if origin is float else value
-
-
-def set_value(config: PpoLagConfig, key: str, value: Any) -> None:
-    """Set `section.name` (or a bare name unique across sections; `run.env_overrides.X` sets one env override)."""
-    if "." not in key:
-        owners = [s for s in _keys(config) if s.split(".", 1)[1] == key]
-        if len(owners) != 1:
-            raise BaselineConfigError(f"unknown config key {key!r}; valid keys: {', '.join(_keys(config))}")
-        key = owners[0]
-    section, name = key.split(".", 1)
-    if section == "run" and name.startswith("env_overrides."):
-        if isinstance(value, str):
-            try:
-                value = json.loads(value)
-            except json.JSONDecodeError:
-                pass
-        config.run.env_overrides[name.split(".", 1)[1]] = value
-        return
-    if key not in _keys(config):
-        raise BaselineConfigError(f"unknown config key {key!r}; valid keys: {', '.join(_keys(config))}")
-    target = getattr(config, section)
-    kind = typing.get_type_hints(type(target))[name]
-    setattr(target, name, _coerce(value, kind, key))
+        return fill_sections(cls(), data, validate, sections=("run", "ppo_lag", "network"))
 
 
 def apply_overrides(config: PpoLagConfig, overrides: list[str]) -> PpoLagConfig:
     """`KEY=VALUE` strings, as `legged-cmorl train --set`."""
-    for item in overrides:
-        if "=" not in item:
-            raise BaselineConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. ppo_lag.multiplier_lr=0.1")
-        key, value = item.split("=", 1)
-        set_value(config, key.strip(), value)
-    validate(config)
-    return config
+    return apply_dotted_overrides(config, overrides, validate)
 
 
 def validate(config: PpoLagConfig) -> None:
@@ -166,7 +90,7 @@ def validate(config: PpoLagConfig) -> None:
     ]
     for ok, name, expected, got in checks:
         if not ok:
-            raise BaselineConfigError(f"{name}: expected {expected}, got {got!r}")
+            raise ConfigError(f"{name}: expected {expected}, got {got!r}")
 
 
 def rsl_rl_train_cfg(config: PpoLagConfig) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import typing
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
-from typing import Any
+from typing import Any, Callable
 
 from legged_cmorl.algo.modules import NetworkConfig
 
@@ -91,30 +91,20 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
         """Rebuild from config.json; unknown sections or keys raise ConfigError listing the valid ones."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"config: expected a JSON object, got {type(data).__name__}")
-        config = cls()
-        for section, values in data.items():
-            target = _section(config, section)
-            if not isinstance(values, dict):
-                raise ConfigError(f"config section {section!r}: expected an object, got {type(values).__name__}")
-            for key, value in values.items():
-                _set_field(target, section, key, value)
-        validate(config)
-        return config
+        return fill_sections(cls(), data, validate)
 
     def flat_keys(self) -> list[str]:
-        return [f"{f.name}.{g.name}" for f in fields(self) for g in fields(getattr(self, f.name))]
+        return flat_keys(self)
 
 
 class ConfigError(ValueError):
     """A bad configuration value or key; the message names it and what was expected."""
 
 
-def _section(config: TrainConfig, name: str) -> Any:
+def _section(config: Any, name: str) -> Any:
     names = [f.name for f in fields(config)]
     if name not in names:
-        raise ConfigError(f"unknown config section {name!r}; valid keys: {', '.join(config.flat_keys())}")
+        raise ConfigError(f"unknown config section {name!r}; valid keys: {', '.join(flat_keys(config))}")
     return getattr(config, name)
 
 
@@ -178,26 +168,60 @@ def _set_field(obj: Any, section: str, key: str, value: Any) -> None:
     setattr(obj, key, _coerce(value, _field_type(obj, key), f"{section}.{key}"))
 
 
-def apply_overrides(config: TrainConfig, overrides: list[str]) -> TrainConfig:
-    """Apply `section.key=value` strings (values parsed as JSON where they are lists/dicts)."""
+def fill_sections(config: Any, data: Any, validate_fn: Callable[[Any], None],
+                  sections: tuple[str, ...] | None = None) -> Any:
+    """Set `data[section][key]` on a config of dataclass sections (config.json -> config) and validate it.
+
+    Unknown sections or keys raise ConfigError listing the valid ones; with `sections` given, only those are read
+    and other top-level keys are left to the caller.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"config: expected a JSON object, got {type(data).__name__}")
+    for section, values in data.items():
+        if sections is not None and section not in sections:
+            continue
+        target = _section(config, section)
+        if not isinstance(values, dict):
+            raise ConfigError(f"config section {section!r}: expected an object, got {type(values).__name__}")
+        for key, value in values.items():
+            _set_field(target, section, key, value)
+    validate_fn(config)
+    return config
+
+
+def flat_keys(config: Any) -> list[str]:
+    """Every `section.key` of a config made of dataclass sections (TrainConfig, the baselines' configs)."""
+    return [f"{f.name}.{g.name}" for f in fields(config) for g in fields(getattr(config, f.name))]
+
+
+def apply_dotted_overrides(config: Any, overrides: list[str], validate_fn: Callable[[Any], None]) -> Any:
+    """Apply `section.key=value` strings to any config made of dataclass sections, then `validate_fn` it.
+
+    Values are parsed as JSON where they are lists/dicts; a bare key is accepted when it is unique across sections;
+    `run.env_overrides.NAME=VALUE` sets one env override. Shared by every trainer so `--set` means one thing.
+    """
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. comoga.max_kl=0.02")
         key, value = item.split("=", 1)
         key = key.strip()
         if "." not in key:
-            # a bare field name is accepted when it is unique across sections
             owners = [f.name for f in fields(config) if key in [g.name for g in fields(getattr(config, f.name))]]
             if len(owners) != 1:
-                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(config.flat_keys())}")
+                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(config))}")
             key = f"{owners[0]}.{key}"
         section, name = key.split(".", 1)
         if name.startswith("env_overrides.") and section == "run":
             config.run.env_overrides[name.split(".", 1)[1]] = _parse_scalar(value)
             continue
         _set_field(_section(config, section), section, name, value)
-    validate(config)
+    validate_fn(config)
     return config
+
+
+def apply_overrides(config: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """`--set` strings for the CoMOGA trainer's config."""
+    return apply_dotted_overrides(config, overrides, validate)
 
 
 def _parse_scalar(value: str) -> Any:
