@@ -139,10 +139,10 @@
   </sensor>
 
   <keyframe>
-    <!-- Standing: hip 0, thigh 0.9, calf -1.8; base z = 2 * 0.213 * cos(0.9) + 0.022 (feet just touching). -->
+    <!-- Standing: hip 0, thigh 0.8, calf -1.5; base z = 0.213 * (cos(0.8) + cos(0.7)) + 0.022 (feet just touching). -->
     <key name="home"
-         qpos="0 0 0.2868 1 0 0 0
-               0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"
-         ctrl="0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8  0 0.9 -1.8"/>
+         qpos="0 0 0.3333 1 0 0 0
+               0 0.8 -1.5  0 0.8 -1.5  0 0.8 -1.5  0 0.8 -1.5"
+         ctrl="0 0.8 -1.5  0 0.8 -1.5  0 0.8 -1.5  0 0.8 -1.5"/>
   </keyframe>
 </mujoco>
