@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl
@@ -89,3 +90,35 @@ def test_gaussian_kl_matches_torch():
     ref = torch.distributions.kl_divergence(torch.distributions.Normal(mp, sp.exp()),
                                             torch.distributions.Normal(mq, sq.exp())).sum(-1)
     torch.testing.assert_close(gaussian_kl(mp, sp, mq, sq), ref)
+
+
+def test_kl_check_halves_a_step_whose_true_kl_leaves_the_region_and_keeps_one_inside():
+    """The quadratic region can be far off the true KL for a long step; the check halves such a step until the true
+    KL (computed independently here with torch.distributions) is within kl_backtrack_ratio * max_kl."""
+    actor, updater = _setup()
+    c = updater.config
+    group = _group(actor, torch.Generator().manual_seed(5))
+    g, _ = updater.policy_gradients(group)
+    fvp = make_fisher_vp(actor, group.obs, group.preference)
+    unit = g[0] * torch.sqrt(2 * c.max_kl / (g[0] @ fvp(g[0])))  # on the quadratic region's boundary
+
+    def true_kl(step: torch.Tensor) -> float:
+        mean, log_std = updater.target(group, step)
+        w = group.preference.expand(len(group.obs), -1)
+        with torch.no_grad():
+            old = actor.distribution(group.obs, w)
+        new = torch.distributions.Normal(mean, log_std.exp())
+        return float(torch.distributions.kl_divergence(old, new).sum(-1).mean())
+
+    small = 0.5 * unit
+    _, kept, shrinks, kl = updater.kl_checked_target(group, small)
+    assert shrinks == 0 and torch.equal(kept, small)
+    assert kl == pytest.approx(true_kl(small), rel=1e-4)
+
+    long = 40.0 * unit
+    assert true_kl(long) > 3 * c.kl_backtrack_ratio * c.max_kl  # the model's region says 1600x max_kl anyway
+    _, kept, shrinks, kl = updater.kl_checked_target(group, long)
+    assert shrinks >= 1 and torch.allclose(kept, long / 2 ** shrinks)
+    assert kl == pytest.approx(true_kl(kept), rel=1e-4)
+    assert kl <= c.kl_backtrack_ratio * c.max_kl
+    assert true_kl(2 * kept) > c.kl_backtrack_ratio * c.max_kl  # one halving fewer would still be outside

@@ -277,6 +277,31 @@ class ComogaUpdater:
         mean = torch.func.functional_call(self.actor.mean_net, mean_params, (torch.cat([group.obs_n, w], -1),))
         return mean, new["log_std"].expand_as(mean).clone()
 
+    @torch.no_grad()
+    def kl_checked_target(self, group: GroupData, step: torch.Tensor
+                          ) -> tuple[tuple[torch.Tensor, torch.Tensor], torch.Tensor, int, float]:
+        """The group's target, with the step halved until its true mean KL from pi_old is within the region.
+
+        The region is the quadratic model 1/2 dtheta^T H dtheta <= max_kl; far from theta_old that model can be
+        badly wrong (a single-objective quadruped run measured true KLs of 0.2-0.4 against a 0.03 region, and the
+        universal policy jumped with it). TRPO checks the true KL after its step for this reason; here a step whose
+        true KL exceeds `kl_backtrack_ratio * max_kl` is halved, at most `kl_backtrack_steps` times (the last
+        halving is kept even if still over). Returns (target, step, halvings, true KL).
+        """
+        c = self.config
+        w = group.preference.expand(group.obs_n.shape[0], -1)
+        old_mean = self.actor.mean_from_normalized(group.obs_n, w)
+        old_log_std = self.actor.log_std.expand_as(old_mean)
+        limit = c.kl_backtrack_ratio * c.max_kl
+        shrinks = 0
+        while True:
+            mean, log_std = self.target(group, step)
+            kl = float(gaussian_kl(old_mean, old_log_std, mean, log_std).mean())
+            if kl <= limit or shrinks >= c.kl_backtrack_steps or not np.isfinite(kl):
+                return (mean, log_std), step, shrinks, kl
+            step = 0.5 * step
+            shrinks += 1
+
     def fit_critics(self, rollout: Rollout, adv: dict[str, torch.Tensor]) -> dict[str, float]:
         """MSE to GAE returns in each head's normalised units (`ValueScale`), so no objective's scale dominates."""
         c = self.config
@@ -403,7 +428,10 @@ class ComogaUpdater:
                 modes["infeasible"] += 1
             diag_rows.append(row)
             t0 = time.perf_counter()
-            targets.append(self.target(group, step))
+            target, step, shrinks, kl = self.kl_checked_target(group, step)
+            row["kl_actual"] = kl
+            row["kl_backtracks"] = float(shrinks)
+            targets.append(target)
             steps.append(step)
             tm.other += time.perf_counter() - t0
 

@@ -55,6 +55,10 @@ class ComogaConfig:
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
     # (legged_cmorl.algo.comoga.aggregate); the bare minimum-norm step measured 0.001-0.004 KL and did not walk
     extend_to_boundary: bool = True
+    # a group step whose true mean KL from pi_old exceeds ratio * max_kl is halved, at most this many times
+    # (TRPO's check; the quadratic region alone let true KLs reach 0.2-0.4 at max_kl 0.03)
+    kl_backtrack_ratio: float = 1.5
+    kl_backtrack_steps: int = 6
     cg_iters: int = 10
     damping: float = 0.05
     # fraction of each group's states used for Fisher-vector products (TRPO-style subsampling; gradients use all)
@@ -253,6 +257,8 @@ def validate(config: TrainConfig) -> None:
          c.preference_sampling),
         (c.dirichlet_alpha > 0, "comoga.dirichlet_alpha", "a number > 0", c.dirichlet_alpha),
         (c.max_kl > 0, "comoga.max_kl", "a number > 0", c.max_kl),
+        (c.kl_backtrack_ratio >= 1, "comoga.kl_backtrack_ratio", "a number >= 1", c.kl_backtrack_ratio),
+        (c.kl_backtrack_steps >= 0, "comoga.kl_backtrack_steps", "an integer >= 0", c.kl_backtrack_steps),
         (c.cg_iters >= 1, "comoga.cg_iters", "an integer >= 1", c.cg_iters),
         (c.damping >= 0, "comoga.damping", "a number >= 0", c.damping),
         (0.0 < c.fisher_fraction <= 1.0, "comoga.fisher_fraction", "a number in (0, 1]", c.fisher_fraction),
