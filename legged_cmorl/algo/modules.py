@@ -24,7 +24,7 @@ class NetworkConfig:
     actor_hidden: list[int] = field(default_factory=lambda: [128, 128])
     critic_hidden: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "elu"
-    init_std: float = 1.0
+    init_std: float = 0.5  # 1.0 (rsl_rl's default) made PPO and CoMOGA stand; 0.5 walked (docs/training.md)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -28,7 +28,7 @@ class PpoLagSettings:
     num_mini_batches: int = 4
     clip_param: float = 0.2
     value_loss_coef: float = 1.0
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.0  # 0.01 with std 1.0 grew the std to 1.27 and the quadruped stood; 0.0 with std 0.5 walked
     desired_kl: float = 0.01
     schedule: str = "adaptive"
     max_grad_norm: float = 1.0
