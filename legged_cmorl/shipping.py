@@ -1,0 +1,135 @@
+"""Ship a trained run inside the package: `python -m legged_cmorl.shipping RUN_DIR`.
+
+A shipped policy is a small run folder under `legged_cmorl/policies/<task>/` that every command finds when it is
+given no RUN_DIR (`legged_cmorl.policy.shipped_policy_dir`):
+
+    config.json                 the run's exact training config (as written by `legged-cmorl train`)
+    checkpoints/latest.pt       the policy only: the checkpoint without `trainer_state` (critics, optimisers,
+                                RNG streams and the 512-env physics state are what make a training checkpoint ~3 MB)
+    eval/front.json, front.png, constraints.png   the run's full evaluation (`legged-cmorl eval RUN_DIR`)
+    check.json                  a short evaluation (CHECK_SETTINGS) and what it measured; tests/test_shipped_policies
+                                re-runs it and requires the same constraint satisfaction
+    REPRODUCE.md                the commands that produced all of the above
+
+The folder is assembled in a temporary sibling and swapped in whole, so a failed ship leaves the old one intact.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from legged_cmorl.io import atomic_write_bytes, atomic_write_text
+from legged_cmorl.policy import SHIPPED_POLICIES_DIR
+
+# The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed commands, 6 s each.
+CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0}
+EVAL_FILES = ("front.json", "front.png", "constraints.png")
+
+
+def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """Run CHECK_SETTINGS on a run folder; per grid point: preference, costs, objectives, which constraints hold."""
+    from legged_cmorl.evaluate.evaluation import evaluate
+    from legged_cmorl.evaluate.rollout import RolloutConfig
+    from legged_cmorl.evaluate.subjects import subject_from_run
+
+    s = CHECK_SETTINGS
+    subject = subject_from_run(run_dir)
+    report = evaluate(subject, grid=s["grid"], config=RolloutConfig(episodes=s["episodes"], horizon_s=s["horizon_s"],
+                                                                    seed=s["seed"]))
+    points = [{"preference": p["preference"], "objectives": p["objectives"], "costs": p["costs"],
+               "satisfied": [m >= 0 for m in p["margins"]], "fall_rate": p["fall_rate"]}
+              for p in report["points"]]
+    return {"settings": dict(s), "constraint_names": report["constraint_names"],
+            "thresholds": report["thresholds"], "points": points}
+
+
+def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any]) -> str:
+    run = config.get("run", {})
+    defaults_note = ("every other setting at its default; config.json holds the complete record and "
+                     "`legged-cmorl train --set` can restate any of it")
+    return (
+        f"# Shipped policy: {task}\n\n"
+        f"Run `{payload['run_id']}`, algorithm `{payload['algo']}`, iteration {payload['iteration']}.\n\n"
+        "Reproduce (from the repository root, after `make install`):\n\n"
+        "```\n"
+        f"legged-cmorl train --task {task} --algo {run.get('algo', payload['algo'])} "
+        f"--iterations {run.get('iterations', payload['iteration'])} --num-envs {run.get('num_envs')} "
+        f"--seed {run.get('seed')} --run-dir runs/ship-{task}\n"
+        f"legged-cmorl eval runs/ship-{task}\n"
+        f"python -m legged_cmorl.shipping runs/ship-{task}\n"
+        "```\n\n"
+        f"({defaults_note}.) Training is deterministic for a given machine and library versions; "
+        "check.json records the short evaluation the test suite repeats.\n"
+    )
+
+
+def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLICIES_DIR) -> Path:
+    """Copy the policy of `run_dir` (with its evaluation) into `dest_root/<task>/`; returns that folder."""
+    run_dir = Path(run_dir)
+    checkpoint = resolve_checkpoint(run_dir)
+    payload = load_checkpoint(checkpoint)
+    task = payload["task"]
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise CheckpointError(f"{run_dir}: expected the run's config.json beside checkpoints/")
+    eval_dir = run_dir / "eval"
+    missing = [name for name in EVAL_FILES if not (eval_dir / name).is_file()]
+    if missing:
+        raise CheckpointError(f"{eval_dir}: missing {missing}; run `legged-cmorl eval {run_dir}` first")
+    config = json.loads(config_path.read_text())
+
+    dest_root = Path(dest_root)
+    dest_root.mkdir(parents=True, exist_ok=True)
+    final = dest_root / task
+    staging = Path(tempfile.mkdtemp(prefix=f".{task}.", dir=dest_root))
+    try:
+        policy_only = {k: v for k, v in payload.items() if k not in ("trainer_state", "_path")}
+        buffer = io.BytesIO()
+        torch.save(policy_only, buffer)
+        atomic_write_bytes(staging / "checkpoints" / "latest.pt", buffer.getvalue())
+        shutil.copy2(config_path, staging / "config.json")
+        (staging / "eval").mkdir()
+        for name in EVAL_FILES:
+            shutil.copy2(eval_dir / name, staging / "eval" / name)
+        atomic_write_text(staging / "check.json", json.dumps(short_check(staging), indent=2) + "\n")
+        atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload))
+        old = None
+        if final.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{task}.old.", dir=dest_root))
+            os.replace(final, old / task)
+        os.replace(staging, final)
+        if old is not None:
+            shutil.rmtree(old)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging)
+    return final
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m legged_cmorl.shipping", description=__doc__.split("\n")[0])
+    parser.add_argument("run_dir", help="an evaluated run folder (legged-cmorl eval RUN_DIR first)")
+    parser.add_argument("--dest", default=str(SHIPPED_POLICIES_DIR), help="policies folder (default: the package's)")
+    args = parser.parse_args(argv)
+    try:
+        folder = ship(args.run_dir, args.dest)
+    except (CheckpointError, ValueError) as exc:
+        print(f"shipping: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"shipped {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""`legged_cmorl.shipping`: a shipped folder is small, policy-only, complete, and replaced only whole."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps" / "explorer"))
+from untrained import write_untrained_run  # noqa: E402
+
+from legged_cmorl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
+from legged_cmorl.evaluate.evaluation import evaluate, write_outputs  # noqa: E402
+from legged_cmorl.evaluate.rollout import RolloutConfig  # noqa: E402
+from legged_cmorl.evaluate.subjects import subject_from_run  # noqa: E402
+from legged_cmorl.policy import load_policy  # noqa: E402
+from legged_cmorl.shipping import CHECK_SETTINGS, ship, short_check  # noqa: E402
+
+
+def _evaluated_run(tmp_path: Path) -> Path:
+    run = write_untrained_run(tmp_path / "run", "quadruped", output_gain=20.0)
+    payload = torch.load(run / "checkpoints" / "latest.pt", weights_only=False)
+    payload["trainer_state"] = {"critics": torch.zeros(100_000)}  # what a training checkpoint carries besides
+    torch.save(payload, run / "checkpoints" / "latest.pt")
+    (run / "config.json").write_text(json.dumps({"run": {"task": "quadruped", "algo": "comoga", "iterations": 0,
+                                                         "num_envs": 512, "seed": 0}}))
+    report = evaluate(subject_from_run(run), grid=2, config=RolloutConfig(episodes=1, horizon_s=0.5))
+    write_outputs(report, run / "eval")
+    return run
+
+
+def test_ship_writes_a_small_policy_only_folder_that_loads_and_whose_check_reruns(tmp_path):
+    run = _evaluated_run(tmp_path)
+    folder = ship(run, tmp_path / "policies")
+    assert folder == tmp_path / "policies" / "quadruped"
+    names = sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+    assert names == ["REPRODUCE.md", "check.json", "checkpoints/latest.pt", "config.json", "eval/constraints.png",
+                     "eval/front.json", "eval/front.png"]
+    shipped = load_checkpoint(folder)
+    assert "trainer_state" not in shipped
+    assert (folder / "checkpoints" / "latest.pt").stat().st_size < 0.5 * (run / "checkpoints" / "latest.pt").stat().st_size
+    original, copy = load_policy(run), load_policy(folder)
+    for key, value in original.actor.state_dict().items():
+        assert torch.equal(value, copy.actor.state_dict()[key])
+    check = json.loads((folder / "check.json").read_text())
+    assert check["settings"] == CHECK_SETTINGS
+    assert len(check["points"]) == CHECK_SETTINGS["grid"]
+    assert short_check(folder) == check  # deterministic: the test suite's re-run reproduces it
+    assert "legged-cmorl train --task quadruped" in (folder / "REPRODUCE.md").read_text()
+
+
+def test_a_failed_ship_leaves_the_shipped_folder_as_it_was(tmp_path):
+    run = _evaluated_run(tmp_path)
+    folder = ship(run, tmp_path / "policies")
+    before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    (run / "eval" / "front.png").unlink()
+    with pytest.raises(CheckpointError, match="front.png"):
+        ship(run, tmp_path / "policies")
+    assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in (tmp_path / "policies").iterdir()) == ["quadruped"]  # no staging left behind
