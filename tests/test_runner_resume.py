@@ -178,3 +178,36 @@ def test_baseline_step_rules_train_and_resume(tmp_path, algo):
     resumed = Session.resume(tmp_path / "run", iterations=3, env_factory=analytic_factory())
     assert resumed.trainer.updater.algo == algo
     resumed.run(progress=False)
+
+
+def test_warmup_trains_on_its_preferences_then_sampling_takes_over(tmp_path):
+    config = small_config(4)
+    apply_overrides(config, ["comoga.warmup_iterations=2", "comoga.warmup_preferences=[[1,0]]",
+                             "comoga.preference_sampling=dirichlet"])
+    session = Session.new(config, tmp_path / "run", env_factory=analytic_factory())
+    trainer = session.trainer
+    seen = []
+    collect = trainer.collect
+
+    def spy(preferences):
+        seen.append(np.array(preferences, copy=True))
+        return collect(preferences)
+
+    trainer.collect = spy
+    session.run(progress=False)
+    assert len(seen) == 4
+    for prefs in seen[:2]:
+        np.testing.assert_array_equal(prefs, [[1.0, 0.0], [1.0, 0.0]])
+    for prefs in seen[2:]:  # Dirichlet draws: interior points of the simplex, different per group
+        assert np.all(prefs > 0) and np.allclose(prefs.sum(1), 1.0, atol=1e-6) and not np.allclose(prefs[0], prefs[1])
+
+
+def test_warmup_defaults_to_the_first_objectives_corner(tmp_path):
+    config = small_config(1)
+    apply_overrides(config, ["comoga.warmup_iterations=1"])
+    session = Session.new(config, tmp_path / "run", env_factory=analytic_factory())
+    np.testing.assert_array_equal(session.trainer.warmup_preferences, [[1.0, 0.0], [1.0, 0.0]])
+    apply_overrides(config, ["comoga.warmup_preferences=[[0.5,0.6]]"])
+    with pytest.raises(ValueError, match="comoga.warmup_preferences.*simplex"):
+        Session.new(config, tmp_path / "other", env_factory=analytic_factory())
+    assert not (tmp_path / "other").exists()

@@ -17,12 +17,18 @@ FRONT_RANGE = 4.0  # each objective spans 4 along the front (x from -1 to 1)
 
 def analytic_config(*overrides: str) -> TrainConfig:
     """Small networks and batch; gamma 0.9 because 5-step episodes make a 100-step horizon's values slow to learn.
-    Hybrid preference sampling so the simplex's vertices (w one-hot), where the grid's ends are, are trained too."""
+    Hybrid preference sampling so the simplex's vertices (w one-hot), where the grid's ends are, are trained too.
+    The paper's distillation (Adam from theta_old, log-std fitted too) and no warm-up: the trainer's defaults keep
+    the log-std out of Adam's reach for the legged tasks, and the natural-gradient steps alone shrink it slowly;
+    the clipped one-step actions here need a small std to reach the front's ends in 40 iterations (measured with
+    the log-std out of distillation: a_x spans -0.61..0.61 from the mean step, -0.64..0.68 from theta_old, against
+    -0.96..0.98 here; feasible and within 0.1 of the front in between either way)."""
     config = TrainConfig()
     apply_overrides(config, [
         "run.task=analytic", "run.num_envs=128", "run.steps_per_env=10", "run.iterations=40",
         "comoga.num_groups=4", "comoga.fisher_fraction=0.25", "comoga.max_kl=0.03", "comoga.gamma=0.9",
-        "comoga.preference_sampling=hybrid",
+        "comoga.preference_sampling=hybrid", "comoga.warmup_iterations=0",
+        "comoga.distill_init=old", "comoga.distill_log_std=true",
         "network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]", *overrides,
     ])
     return config

@@ -357,6 +357,17 @@ class ComogaUpdater:
                 for p in flat_params(self.actor):
                     p.add_(mean_step[start:start + p.numel()].view_as(p))
                     start += p.numel()
+        if steps and not c.distill_log_std:
+            # The shared log-std takes the mean of the groups' steps and is not fitted: Adam's sign-like updates
+            # moved it at ~lr per step whatever the gradient's size (std 0.5 -> 0.87 in 80 single-objective
+            # iterations, docs/training.md), while the steps themselves shrank it slowly.
+            with torch.no_grad():
+                start = 0
+                for p in flat_params(self.actor):
+                    if p is self.actor.log_std:
+                        p.copy_(old_log_std + torch.stack([s[start:start + p.numel()] for s in steps]).mean(0))
+                    start += p.numel()
+                self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
         obs_n = torch.cat([g.obs_n for g in groups])
         w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
         t_mean = torch.cat([t[0] for t in targets])
@@ -365,7 +376,8 @@ class ComogaUpdater:
 
         def kl_to_targets(idx: torch.Tensor | slice) -> torch.Tensor:
             mean = self.actor.mean_from_normalized(obs_n[idx], w[idx])
-            return gaussian_kl(t_mean[idx], t_log_std[idx], mean, self.actor.log_std.expand_as(mean)).mean()
+            log_std = self.actor.log_std if c.distill_log_std else self.actor.log_std.detach()
+            return gaussian_kl(t_mean[idx], t_log_std[idx], mean, log_std.expand_as(mean)).mean()
 
         with torch.no_grad():
             kl_before = float(kl_to_targets(slice(None)))
@@ -384,6 +396,7 @@ class ComogaUpdater:
                 with torch.no_grad():
                     self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
         with torch.no_grad():
+            self.actor.log_std.clamp_(min=float(np.log(c.min_std)))  # also when no Adam step ran
             kl_after = float(kl_to_targets(slice(None)))
             mean = self.actor.mean_from_normalized(obs_n, w)
             kl_old_new = float(gaussian_kl(old_mean, old_log_std.expand_as(mean), mean,

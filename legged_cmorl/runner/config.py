@@ -41,17 +41,23 @@ class ComogaConfig:
     # per-step cost of the absorbing state a termination (fall) leads to; 1 = every cost's maximum, as evaluation
     fall_cost: float = 1.0
     # preference groups per update, and how their preferences are drawn: "dirichlet" (paper's best) or "hybrid"
-    # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3)
+    # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3). Hybrid by default: on the quadruped only the
+    # runs that trained the one-hot corners gave a policy whose gait depends on w (docs/training.md)
     num_groups: int = 4
-    preference_sampling: str = "dirichlet"
+    preference_sampling: str = "hybrid"
     dirichlet_alpha: float = 1.0
     # train on these preferences only (cycled over the groups) instead of sampling, e.g. [[1, 0]] for a
     # single-objective run; each must have one weight per objective and lie on the simplex
     fixed_preferences: list[list[float]] = field(default_factory=list)
-    # local region 1/2 dtheta^T H dtheta <= max_kl. 0.03, not TRPO's 0.01: each group's step comes from 1/P of the
-    # batch, so the P steps partly cancel in distillation; measured on the quadruped (docs/training.md) 0.03 moved the
-    # policy 0.010-0.013 KL per iteration (0.01: 0.003) and left recovery by iteration 72 (0.01: ~80)
-    max_kl: float = 0.03
+    # the first warmup_iterations train on warmup_preferences only (cycled over the groups; empty: the one-hot of
+    # the first objective, the task's primary one), then sampling starts. Universal runs from scratch settled on
+    # standing still (the energy corner's optimum) before any group found a gait; 150 iterations at the velocity
+    # corner learn a trot first (docs/training.md)
+    warmup_iterations: int = 150
+    warmup_preferences: list[list[float]] = field(default_factory=list)
+    # local region 1/2 dtheta^T H dtheta <= max_kl, with the true-KL check below. 0.1: on the quadruped 0.03 moved
+    # the policy ~0.012 KL per iteration and learned no gait in 150 iterations; 0.1 moved it ~0.03 and trotted by 100
+    max_kl: float = 0.1
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
     # (legged_cmorl.algo.comoga.aggregate); the bare minimum-norm step measured 0.001-0.004 KL and did not walk
     extend_to_boundary: bool = True
@@ -68,8 +74,12 @@ class ComogaConfig:
     distill_minibatches: int = 4
     distill_lr: float = 1e-3
     distill_fresh_optimizer: bool = False
-    # where the fit starts: "mean_step" (theta_old + mean of the P steps) or "old" (theta_old, as in the paper)
-    distill_init: str = "old"
+    # fit the shared log-std by distillation too (False: it takes the mean of the groups' log-std steps). False:
+    # Adam moved it at its own rate whatever the gradient (std 0.5 -> 0.87 in 80 iterations, docs/training.md)
+    distill_log_std: bool = False
+    # where the fit starts: "mean_step" (theta_old + mean of the P steps, the distillation objective's solution in
+    # its quadratic model when the groups' Fishers agree) or "old" (theta_old, as in the paper)
+    distill_init: str = "mean_step"
     # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
     critic_epochs: int = 5
     critic_minibatches: int = 4
@@ -258,6 +268,7 @@ def validate(config: TrainConfig) -> None:
         (c.dirichlet_alpha > 0, "comoga.dirichlet_alpha", "a number > 0", c.dirichlet_alpha),
         (c.max_kl > 0, "comoga.max_kl", "a number > 0", c.max_kl),
         (c.kl_backtrack_ratio >= 1, "comoga.kl_backtrack_ratio", "a number >= 1", c.kl_backtrack_ratio),
+        (c.warmup_iterations >= 0, "comoga.warmup_iterations", "an integer >= 0", c.warmup_iterations),
         (c.kl_backtrack_steps >= 0, "comoga.kl_backtrack_steps", "an integer >= 0", c.kl_backtrack_steps),
         (c.cg_iters >= 1, "comoga.cg_iters", "an integer >= 1", c.cg_iters),
         (c.damping >= 0, "comoga.damping", "a number >= 0", c.damping),

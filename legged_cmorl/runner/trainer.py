@@ -62,13 +62,9 @@ class Trainer:
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints)
         self.slices = group_slices(env.num_envs, c.num_groups)
-        self.fixed_preferences = None
-        if c.fixed_preferences:
-            try:
-                fixed = validate_preference(np.asarray(c.fixed_preferences, dtype=np.float32), self.num_objectives)
-            except ValueError as exc:
-                raise ValueError(f"comoga.fixed_preferences: {exc} (objectives: {list(env.objective_names)})") from exc
-            self.fixed_preferences = fixed[np.arange(len(self.slices)) % len(fixed)]
+        self.fixed_preferences = self._preference_block(c.fixed_preferences, "comoga.fixed_preferences")
+        warmup = c.warmup_preferences or [np.eye(self.num_objectives)[0].tolist()]  # default: primary objective
+        self.warmup_preferences = self._preference_block(warmup, "comoga.warmup_preferences")
         self.iteration = 0
         self.obs = np.asarray(env.reset(), dtype=np.float32)
         self.episode_length = np.zeros(env.num_envs, dtype=np.int64)
@@ -125,11 +121,23 @@ class Trainer:
             stats[f"env/{key}"] = total / steps
         return storage.rollout(), stats
 
+    def _preference_block(self, rows: list[list[float]], key: str) -> np.ndarray | None:
+        """Validated preferences cycled over the groups, [P, N]; None for an empty list."""
+        if not rows:
+            return None
+        try:
+            prefs = validate_preference(np.asarray(rows, dtype=np.float32), self.num_objectives)
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc} (objectives: {list(self.env.objective_names)})") from exc
+        return prefs[np.arange(len(self.slices)) % len(prefs)]
+
     # ---------------------------------------------------------------- one iteration
     def train_iteration(self) -> dict[str, float]:
         c, run = self.config.comoga, self.config.run
         t_start = time.perf_counter()
-        if self.fixed_preferences is not None:
+        if self.warmup_preferences is not None and self.iteration < c.warmup_iterations:
+            preferences = self.warmup_preferences
+        elif self.fixed_preferences is not None:
             preferences = self.fixed_preferences
         else:
             preferences = sample_preferences(self.np_rng, len(self.slices), self.num_objectives,
