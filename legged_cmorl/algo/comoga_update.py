@@ -385,7 +385,12 @@ class ComogaUpdater:
         if c.distill_fresh_optimizer:
             # fresh moments every iteration: the fit starts at theta_old without momentum from earlier targets
             self.actor_optimizer = torch.optim.Adam(params, lr=c.distill_lr)
-        for _ in range(c.distill_epochs):
+        # Groups that share one preference have nothing to reconcile: the mean step is the fit (in the quadratic
+        # model), and Adam would only add its own noise (measured: w = (1, 0) learned a trot in 100 iterations
+        # with the mean step alone, none in 150 with Adam on top; docs/training.md).
+        prefs = torch.stack([g.preference for g in groups])
+        one_preference = bool(steps) and c.distill_init == "mean_step" and bool(torch.all(prefs == prefs[0]))
+        for _ in range(0 if one_preference else c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for idx in perm.chunk(c.distill_minibatches):
                 loss = kl_to_targets(idx)

@@ -75,7 +75,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
     torch.set_num_threads(args.threads)
     config = apply_overrides(TrainConfig(), [f"run.task={args.task}", f"run.num_envs={args.num_envs}",
-                                             f"run.steps_per_env={args.steps}", f"run.seed={args.seed}"])
+                                             f"run.steps_per_env={args.steps}", f"run.seed={args.seed}",
+                                             # time the universal phase: warm-up iterations skip distillation
+                                             "comoga.warmup_iterations=0"])
     trainer = Trainer(config, make(args.task, num_envs=args.num_envs, seed=args.seed))
     runner, ppo_times = _ppo_runner(make(args.task, num_envs=args.num_envs, seed=args.seed + 1), args.steps,
                                     list(config.network.actor_hidden))
