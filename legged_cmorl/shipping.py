@@ -54,7 +54,7 @@ def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
             "thresholds": report["thresholds"], "points": points}
 
 
-def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any]) -> str:
+def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:
     run = config.get("run", {})
     defaults_note = ("every other setting at its default; config.json holds the complete record and "
                      "`legged-cmorl train --set` can restate any of it")
@@ -71,11 +71,14 @@ def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any]) 
         "```\n\n"
         f"({defaults_note}.) Training is deterministic for a given machine and library versions; "
         "check.json records the short evaluation the test suite repeats.\n"
+        + (f"\n## Status\n\n{status.strip()}\n" if status.strip() else "")
     )
 
 
-def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLICIES_DIR) -> Path:
-    """Copy the policy of `run_dir` (with its evaluation) into `dest_root/<task>/`; returns that folder."""
+def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLICIES_DIR, status: str = "") -> Path:
+    """Copy the policy of `run_dir` (with its evaluation) into `dest_root/<task>/`; returns that folder.
+
+    `status` (what the policy does and does not do yet) goes into REPRODUCE.md for whoever picks it up."""
     run_dir = Path(run_dir)
     checkpoint = resolve_checkpoint(run_dir)
     payload = load_checkpoint(checkpoint)
@@ -103,7 +106,7 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
         for name in EVAL_FILES:
             shutil.copy2(eval_dir / name, staging / "eval" / name)
         atomic_write_text(staging / "check.json", json.dumps(short_check(staging), indent=2) + "\n")
-        atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload))
+        atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload, status))
         old = None
         if final.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{task}.old.", dir=dest_root))
@@ -121,9 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m legged_cmorl.shipping", description=__doc__.split("\n")[0])
     parser.add_argument("run_dir", help="an evaluated run folder (legged-cmorl eval RUN_DIR first)")
     parser.add_argument("--dest", default=str(SHIPPED_POLICIES_DIR), help="policies folder (default: the package's)")
+    parser.add_argument("--status", default="", help="what the policy does and does not do yet (for REPRODUCE.md)")
     args = parser.parse_args(argv)
     try:
-        folder = ship(args.run_dir, args.dest)
+        folder = ship(args.run_dir, args.dest, args.status)
     except (CheckpointError, ValueError) as exc:
         print(f"shipping: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,49 @@
+"""Every policy shipped in the package loads, runs, and still shows the constraint satisfaction recorded for it.
+
+`legged_cmorl.shipping` recorded check.json by running CHECK_SETTINGS on the shipped folder; this re-runs the same
+short evaluation (deterministic: fixed commands, no randomisation) and compares.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from legged_cmorl.policy import SHIPPED_POLICIES_DIR, load_policy, shipped_policy_dir
+from legged_cmorl.shipping import CHECK_SETTINGS, short_check
+
+SHIPPED = sorted(p.name for p in SHIPPED_POLICIES_DIR.glob("*") if (p / "checkpoints" / "latest.pt").is_file())
+
+
+def test_the_quadruped_policy_is_shipped():
+    assert "quadruped" in SHIPPED, f"shipped: {SHIPPED}"
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_shipped_policy_is_small_and_loads_for_its_task(task):
+    folder = shipped_policy_dir(task)
+    assert (folder / "checkpoints" / "latest.pt").stat().st_size < 1_000_000
+    policy = load_policy(folder, expect_task=task)
+    env = policy.make_env(num_envs=2, seed=0, randomize=False)
+    obs = env.reset()
+    w = np.full(policy.num_objectives, 1.0 / policy.num_objectives)
+    for _ in range(10):
+        obs, objectives, costs, terminated, truncated, info = env.step(policy.act(obs, w))
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(objectives))
+    for name in ("config.json", "REPRODUCE.md", "eval/front.json", "eval/front.png", "eval/constraints.png"):
+        assert (folder / name).is_file(), name
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_shipped_policy_still_meets_its_recorded_constraint_satisfaction(task):
+    folder = shipped_policy_dir(task)
+    recorded = json.loads((folder / "check.json").read_text())
+    assert recorded["settings"] == CHECK_SETTINGS
+    now = short_check(folder)
+    assert [p["preference"] for p in now["points"]] == [p["preference"] for p in recorded["points"]]
+    for old, new in zip(recorded["points"], now["points"]):
+        assert new["satisfied"] == old["satisfied"], (old["preference"], old["costs"], new["costs"])
+        np.testing.assert_allclose(new["costs"], old["costs"], atol=0.02)
+        np.testing.assert_allclose(new["objectives"], old["objectives"], atol=0.02)
