@@ -182,16 +182,10 @@ def test_startup_errors_name_the_problem(capsys, tmp_path, run_dir):
     assert rc == 2 and "explore runs of one task at a time" in err
 
 
-def test_no_run_dir_and_nothing_shipped_is_a_clear_error(capsys):
-    from legged_cmorl.policy import shipped_policy_dir
-
-    try:
-        shipped_policy_dir("quadruped")
-    except Exception:
-        rc, err = _main(capsys)
-        assert rc == 2 and "no shipped policy for task 'quadruped'" in err
-    else:
-        pytest.skip("a quadruped policy is shipped now; the no-policy error cannot occur")
+def test_no_run_dir_and_nothing_shipped_is_a_clear_error(capsys, monkeypatch, tmp_path):
+    monkeypatch.setattr("legged_cmorl.policy.SHIPPED_POLICIES_DIR", tmp_path)  # a package with no policy shipped
+    rc, err = _main(capsys)
+    assert rc == 2 and "no shipped policy for task 'quadruped'" in err
 
 
 def test_untrained_checkpoint_is_a_real_checkpoint(run_dir):
