@@ -22,7 +22,7 @@ class RunConfig:
     algo: str = "comoga"
     num_envs: int = 512
     seed: int = 0
-    iterations: int = 350  # ~9 min here: 150 warm-up + 200 universal iterations (docs/training.md)
+    iterations: int = 350  # 12.5 min here: 150 warm-up + 200 universal iterations (docs/training.md)
     steps_per_env: int = 24
     save_interval: int = 50
     # 1 by default: with the env's physics threads and other processes on two cores, a second OpenMP thread spins
