@@ -76,6 +76,8 @@ def test_resume_drops_metrics_logged_after_the_checkpoint(tmp_path):
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
 def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path, signum):
     session = Session.new(small_config(50), tmp_path / "run", env_factory=analytic_factory())
+    # the handlers in place before the run (a background shell starts Python with SIGINT ignored)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def interrupt(metrics):
         if metrics["iteration"] == 3:
@@ -85,7 +87,7 @@ def test_ctrl_c_stops_after_the_iteration_with_a_usable_checkpoint(tmp_path, sig
     assert session.interrupted and reached == 3
     assert load_checkpoint(tmp_path / "run")["iteration"] == 3
     assert Session.resume(tmp_path / "run", env_factory=analytic_factory()).resumed_from == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert {s: signal.getsignal(s) for s in before} == before  # the run put them back
 
 
 def test_a_crash_mid_iteration_keeps_the_last_consistent_checkpoint(tmp_path):
