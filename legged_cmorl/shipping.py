@@ -17,7 +17,6 @@ The folder is assembled in a temporary sibling and swapped in whole, so a failed
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import shutil
@@ -26,10 +25,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
-from legged_cmorl.io import atomic_write_bytes, atomic_write_text
+from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from legged_cmorl.io import atomic_write_text
 from legged_cmorl.policy import SHIPPED_POLICIES_DIR
 
 # The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed commands, 6 s each.
@@ -80,8 +77,7 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
 
     `status` (what the policy does and does not do yet) goes into REPRODUCE.md for whoever picks it up."""
     run_dir = Path(run_dir)
-    checkpoint = resolve_checkpoint(run_dir)
-    payload = load_checkpoint(checkpoint)
+    payload = load_checkpoint(run_dir)
     task = payload["task"]
     config_path = run_dir / "config.json"
     if not config_path.is_file():
@@ -98,9 +94,7 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
     staging = Path(tempfile.mkdtemp(prefix=f".{task}.", dir=dest_root))
     try:
         policy_only = {k: v for k, v in payload.items() if k not in ("trainer_state", "_path")}
-        buffer = io.BytesIO()
-        torch.save(policy_only, buffer)
-        atomic_write_bytes(staging / "checkpoints" / "latest.pt", buffer.getvalue())
+        save_checkpoint(staging / "checkpoints" / "latest.pt", policy_only)
         shutil.copy2(config_path, staging / "config.json")
         (staging / "eval").mkdir()
         for name in EVAL_FILES:

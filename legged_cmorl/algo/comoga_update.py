@@ -339,37 +339,31 @@ class ComogaUpdater:
                 steps: list[torch.Tensor] | None = None) -> dict[str, float]:
         """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam.
 
-        The paper starts the fit at theta_old (`distill_init="old"`, the default). `"mean_step"` starts at theta_old
+        The paper starts the fit at theta_old (`distill_init="old"`). `"mean_step"` (the default) starts at theta_old
         plus the mean of the P steps (exact when the groups agree). Measured on three groups with different
         preferences (tests/test_trainer_update.py set-up): start KL 0.0066 instead of 0.0100, but after 20 Adam
-        steps no better (0.0049 vs 0.0046), so it stays an option.
+        steps no better (0.0049 vs 0.0046); on the quadruped it is what learned a gait (docs/training.md).
+        With `distill_log_std=False` the shared log-std takes the mean step whatever the start and is not fitted:
+        Adam's sign-like updates moved it at ~lr per step whatever the gradient's size (std 0.5 -> 0.87 in 80
+        single-objective iterations), while the steps themselves shrank it slowly.
         """
         c = self.config
-        obs_all = torch.cat([g.obs_n for g in groups])
-        w_all = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
+        obs_n = torch.cat([g.obs_n for g in groups])
+        w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
         with torch.no_grad():
-            old_mean = self.actor.mean_from_normalized(obs_all, w_all)
+            old_mean = self.actor.mean_from_normalized(obs_n, w)
             old_log_std = self.actor.log_std.detach().clone()
-        if steps and c.distill_init == "mean_step":
+        whole_step = c.distill_init == "mean_step"
+        if steps and (whole_step or not c.distill_log_std):
             with torch.no_grad():
                 mean_step = torch.stack(steps).mean(0)
                 start = 0
                 for p in flat_params(self.actor):
-                    p.add_(mean_step[start:start + p.numel()].view_as(p))
+                    if whole_step or p is self.actor.log_std:
+                        p.add_(mean_step[start:start + p.numel()].view_as(p))
                     start += p.numel()
-        if steps and not c.distill_log_std:
-            # The shared log-std takes the mean of the groups' steps and is not fitted: Adam's sign-like updates
-            # moved it at ~lr per step whatever the gradient's size (std 0.5 -> 0.87 in 80 single-objective
-            # iterations, docs/training.md), while the steps themselves shrank it slowly.
-            with torch.no_grad():
-                start = 0
-                for p in flat_params(self.actor):
-                    if p is self.actor.log_std:
-                        p.copy_(old_log_std + torch.stack([s[start:start + p.numel()] for s in steps]).mean(0))
-                    start += p.numel()
-                self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
-        obs_n = torch.cat([g.obs_n for g in groups])
-        w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
+                if not c.distill_log_std:
+                    self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
         t_mean = torch.cat([t[0] for t in targets])
         t_log_std = torch.cat([t[1] for t in targets])
         total = obs_n.shape[0]
@@ -389,7 +383,7 @@ class ComogaUpdater:
         # model), and Adam would only add its own noise (measured: w = (1, 0) learned a trot in 100 iterations
         # with the mean step alone, none in 150 with Adam on top; docs/training.md).
         prefs = torch.stack([g.preference for g in groups])
-        one_preference = bool(steps) and c.distill_init == "mean_step" and bool(torch.all(prefs == prefs[0]))
+        one_preference = bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
         for _ in range(0 if one_preference else c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for idx in perm.chunk(c.distill_minibatches):
