@@ -143,6 +143,23 @@ def test_config_overrides_and_errors_name_the_key() -> None:
         apply_overrides(PpoLagConfig(), ["run.num_envs=many"])
 
 
+def test_the_multipliers_chase_the_thresholds_tightened_by_the_cost_margin(tmp_path: Path) -> None:
+    """ppo_lag.cost_margin m: lambda_1 = max(0, lr * (c - d (1 - m))) after one iteration from lambda_0 = 0; the
+    logged violation flags still compare with the task's own d."""
+    run_dir = tmp_path / "run"
+    train_ppo_lag("quadruped", iterations=1, num_envs=16, seed=0, run_dir=run_dir, console=None,
+                  overrides=["run.steps_per_env=8", "ppo_lag.cost_margin=0.5", "ppo_lag.multiplier_lr=1.0"])
+    row = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
+    thresholds = make("quadruped", num_envs=1).constraint_thresholds
+    for name, d in zip(("foot_contact", "balance", "height"), thresholds):
+        cost = row[f"costs/{name}"]
+        assert row[f"multipliers/{name}"] == pytest.approx(max(0.0, cost - 0.5 * float(d)), abs=1e-6)
+        assert row[f"costs_violation/{name}"] == float(cost > d)
+    assert row["multipliers/foot_contact"] > 0  # the check above is not vacuous: foot contact exceeds d / 2
+    with pytest.raises(BaselineConfigError, match="ppo_lag.cost_margin"):
+        apply_overrides(PpoLagConfig(), ["ppo_lag.cost_margin=1"])
+
+
 # ------------------------------------------------------------------------------------------------ a real run
 def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_scores(tmp_path: Path) -> None:
     from legged_cmorl.evaluate import RolloutConfig, evaluate, write_outputs

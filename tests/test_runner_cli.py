@@ -74,6 +74,8 @@ def test_bad_input_gets_a_clear_error_and_writes_nothing(tmp_path, capsys):
     assert "comoga.max_kl: expected float, got 'big'" in capsys.readouterr().err
     assert main(["train", "--run-dir", str(run), "--set", "comoga.gamma=1.5"]) == 2
     assert "comoga.gamma: expected a number in (0, 1)" in capsys.readouterr().err
+    assert main(["train", "--run-dir", str(run), "--set", "comoga.cost_margin=1"]) == 2
+    assert "comoga.cost_margin: expected a share in [0, 1)" in capsys.readouterr().err
     assert main(["train", "--task", "hexapod", "--run-dir", str(run)]) == 2
     assert "hexapod" in capsys.readouterr().err
     assert main(["train", "--task", "quadruped", "--run-dir", str(run), "--set",

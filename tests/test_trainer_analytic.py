@@ -66,3 +66,15 @@ def test_universal_policy_reaches_the_constrained_pareto_front(scales):
     assert np.all(np.diff(x) > 0), x
     assert x[0] < -0.8 and x[-1] > 0.8, x
     assert metrics["costs/height"] <= COST_THRESHOLD + 0.06
+
+
+def test_cost_margin_moves_the_learned_front_inside_the_threshold():
+    """With comoga.cost_margin m the trainer enforces d (1 - m): the front's a_y = d becomes a_y = 0.3 for m = 0.4,
+    still active (a_y pushed up to it, since both objectives want a_y = 1), and the threshold itself is untouched."""
+    config = analytic_config("comoga.cost_margin=0.4")
+    trainer, _ = train_analytic(config)
+    y = policy_actions(trainer)[:, 1]
+    target = COST_THRESHOLD * 0.6
+    assert np.all(y <= target + 0.06), y
+    assert np.all(y >= target - 0.1), y  # the constraint binds at the tightened threshold, not far below it
+    assert float(trainer.env.constraint_thresholds[0]) == COST_THRESHOLD

@@ -37,6 +37,8 @@ class PpoLagSettings:
     multiplier_lr: float = 0.05
     multiplier_init: float = 0.0
     fall_cost: float = 1.0
+    # the multipliers chase d * (1 - cost_margin), as comoga.cost_margin (same margin, same comparison)
+    cost_margin: float = 0.0
 
 
 @dataclass
@@ -82,6 +84,7 @@ def validate(config: PpoLagConfig) -> None:
         (p.multiplier_lr > 0, "ppo_lag.multiplier_lr", "a number > 0", p.multiplier_lr),
         (p.multiplier_init >= 0, "ppo_lag.multiplier_init", "a number >= 0", p.multiplier_init),
         (p.fall_cost >= 0, "ppo_lag.fall_cost", "a number >= 0", p.fall_cost),
+        (0.0 <= p.cost_margin < 1.0, "ppo_lag.cost_margin", "a share in [0, 1)", p.cost_margin),
         (net.activation in ("elu", "tanh", "relu", "silu"), "network.activation", "elu, tanh, relu or silu",
          net.activation),
         (net.init_std > 0, "network.init_std", "a number > 0", net.init_std),

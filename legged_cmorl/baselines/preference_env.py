@@ -134,7 +134,7 @@ class PreferenceLagrangianVecEnv(RslRlVecEnv):
             "episodes/falls": float(self._sums["falls"]),
             "episodes/ended": float(self._sums["ended"]),
         }
-        d = self.multipliers.thresholds
+        d = self.env.constraint_thresholds  # the task's own; the multipliers may chase tighter ones (cost_margin)
         for i, name in enumerate(self.env.objective_names):
             stats[f"objectives/{name}"] = float(mean_obj[i])
         for k, name in enumerate(self.env.constraint_names):

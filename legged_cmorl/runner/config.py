@@ -40,6 +40,10 @@ class ComogaConfig:
     lam: float = 0.95
     # per-step cost of the absorbing state a termination (fall) leads to; 1 = every cost's maximum, as evaluation
     fall_cost: float = 1.0
+    # train against thresholds d * (1 - cost_margin); evaluation still judges against d. A constrained update
+    # settles on its boundary, and the deterministic policy evaluated on fixed commands sits a little outside the
+    # stochastic one trained on sampled ones (docs/training.md)
+    cost_margin: float = 0.0
     # preference groups per update, and how their preferences are drawn: "dirichlet" (paper's best) or "hybrid"
     # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3). Hybrid by default: on the quadruped only the
     # runs that trained the one-hot corners gave a policy whose gait depends on w (docs/training.md)
@@ -261,6 +265,7 @@ def validate(config: TrainConfig) -> None:
         (0.0 < c.gamma < 1.0, "comoga.gamma", "a number in (0, 1)", c.gamma),
         (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
         (c.fall_cost >= 0.0, "comoga.fall_cost", "a number >= 0", c.fall_cost),
+        (0.0 <= c.cost_margin < 1.0, "comoga.cost_margin", "a share in [0, 1)", c.cost_margin),
         (1 <= c.num_groups <= run.num_envs, "comoga.num_groups", f"an integer in [1, run.num_envs={run.num_envs}]",
          c.num_groups),
         (c.preference_sampling in ("dirichlet", "hybrid"), "comoga.preference_sampling", "'dirichlet' or 'hybrid'",
@@ -300,3 +305,10 @@ def load_config_file(path: Any) -> TrainConfig:
 
 
 assert is_dataclass(TrainConfig)
+
+
+def training_thresholds(thresholds: Any, cost_margin: float) -> Any:
+    """The per-step thresholds a trainer enforces: d * (1 - cost_margin) (the `cost_margin` fields)."""
+    import numpy as np
+
+    return np.asarray(thresholds, dtype=np.float64) * (1.0 - float(cost_margin))

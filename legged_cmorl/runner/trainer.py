@@ -19,7 +19,7 @@ from legged_cmorl.algo.modules import MultiHeadCritic, build_actor
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, CheckpointError
 from legged_cmorl.policy import validate_preference
-from legged_cmorl.runner.config import TrainConfig
+from legged_cmorl.runner.config import TrainConfig, training_thresholds
 
 
 def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives: int, method: str,
@@ -58,7 +58,8 @@ class Trainer:
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.updater = ComogaUpdater(self.actor, self.reward_critic, self.cost_critic, c,
-                                     env.constraint_thresholds, self.generator, aggregate_fn, floor, run.algo)
+                                     training_thresholds(env.constraint_thresholds, c.cost_margin), self.generator,
+                                     aggregate_fn, floor, run.algo)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints)
         self.slices = group_slices(env.num_envs, c.num_groups)
