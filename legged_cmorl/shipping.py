@@ -51,8 +51,35 @@ def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
             "thresholds": report["thresholds"], "points": points}
 
 
+# Settings the reproduce command passes as flags, not as `--set`.
+_FLAG_KEYS = {"run.task", "run.algo", "run.iterations", "run.num_envs", "run.seed"}
+
+
+def changed_settings(config: dict[str, Any]) -> list[str]:
+    """`KEY=VALUE` for every setting of a run's config.json that differs from today's default (flags aside), so
+    the reproduce command states the whole run rather than trusting that the defaults did not move since."""
+    if config.get("run", {}).get("algo") == "ppo-lag":
+        from legged_cmorl.baselines.config import PpoLagConfig
+
+        defaults = PpoLagConfig().to_dict()
+    else:
+        from legged_cmorl.runner.config import TrainConfig
+
+        defaults = TrainConfig().to_dict()
+    out = []
+    for section, values in defaults.items():
+        for key, default in values.items():
+            name = f"{section}.{key}"
+            value = config.get(section, {}).get(key, default)
+            if name in _FLAG_KEYS or value == default:
+                continue
+            out.append(f"{name}={value if isinstance(value, str) else json.dumps(value)}")
+    return out
+
+
 def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:
     run = config.get("run", {})
+    sets = "".join(f" --set '{item}'" for item in changed_settings(config))
     defaults_note = ("every other setting at its default; config.json holds the complete record and "
                      "`legged-cmorl train --set` can restate any of it")
     return (
@@ -62,7 +89,7 @@ def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], 
         "```\n"
         f"legged-cmorl train --task {task} --algo {run.get('algo', payload['algo'])} "
         f"--iterations {run.get('iterations', payload['iteration'])} --num-envs {run.get('num_envs')} "
-        f"--seed {run.get('seed')} --run-dir runs/ship-{task}\n"
+        f"--seed {run.get('seed')}{sets} --run-dir runs/ship-{task}\n"
         f"legged-cmorl eval runs/ship-{task}\n"
         f"python -m legged_cmorl.shipping runs/ship-{task}\n"
         "```\n\n"

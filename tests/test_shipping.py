@@ -61,3 +61,21 @@ def test_a_failed_ship_leaves_the_shipped_folder_as_it_was(tmp_path):
         ship(run, tmp_path / "policies")
     assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
     assert sorted(p.name for p in (tmp_path / "policies").iterdir()) == ["quadruped"]  # no staging left behind
+
+
+def test_the_reproduce_command_restates_every_setting_that_differs_from_the_defaults():
+    """Parsing the `--set` items back onto today's defaults gives the run's config exactly (flags aside)."""
+    from legged_cmorl.runner.config import TrainConfig, apply_overrides
+    from legged_cmorl.shipping import changed_settings
+
+    config = TrainConfig()
+    apply_overrides(config, ["comoga.cost_margin=0.35", "comoga.warmup_preferences=[[0.5,0.5]]",
+                             "comoga.preference_sampling=dirichlet", "network.actor_hidden=[64,64]",
+                             "run.env_overrides.randomize=false", "run.seed=3"])
+    recorded = config.to_dict()
+    items = changed_settings(recorded)
+    assert len(items) == 5 and not any(item.startswith("run.seed") for item in items)  # the seed is a flag
+    rebuilt = apply_overrides(TrainConfig(), items)
+    rebuilt.run.seed = 3
+    assert rebuilt.to_dict() == recorded
+    assert changed_settings(TrainConfig().to_dict()) == []
