@@ -22,13 +22,14 @@ def analytic_config(*overrides: str) -> TrainConfig:
     the log-std out of Adam's reach for the legged tasks, and the natural-gradient steps alone shrink it slowly;
     the clipped one-step actions here need a small std to reach the front's ends in 40 iterations (measured with
     the log-std out of distillation: a_x spans -0.61..0.61 from the mean step, -0.64..0.68 from theta_old, against
-    -0.96..0.98 here; feasible and within 0.1 of the front in between either way)."""
+    -0.96..0.98 here; feasible and within 0.1 of the front in between either way). No cost margin: the front is the
+    one of the threshold itself (the margin has its own test below)."""
     config = TrainConfig()
     apply_overrides(config, [
         "run.task=analytic", "run.num_envs=128", "run.steps_per_env=10", "run.iterations=40",
         "comoga.num_groups=4", "comoga.fisher_fraction=0.25", "comoga.max_kl=0.03", "comoga.gamma=0.9",
         "comoga.preference_sampling=hybrid", "comoga.warmup_iterations=0",
-        "comoga.distill_init=old", "comoga.distill_log_std=true",
+        "comoga.distill_init=old", "comoga.distill_log_std=true", "comoga.cost_margin=0",
         "network.actor_hidden=[32,32]", "network.critic_hidden=[32,32]", *overrides,
     ])
     return config

@@ -38,7 +38,7 @@ class PpoLagSettings:
     multiplier_init: float = 0.0
     fall_cost: float = 1.0
     # the multipliers chase d * (1 - cost_margin), as comoga.cost_margin (same margin, same comparison)
-    cost_margin: float = 0.0
+    cost_margin: float = 0.15
 
 
 @dataclass

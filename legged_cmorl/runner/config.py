@@ -41,9 +41,9 @@ class ComogaConfig:
     # per-step cost of the absorbing state a termination (fall) leads to; 1 = every cost's maximum, as evaluation
     fall_cost: float = 1.0
     # train against thresholds d * (1 - cost_margin); evaluation still judges against d. A constrained update
-    # settles on its boundary, and the deterministic policy evaluated on fixed commands sits a little outside the
-    # stochastic one trained on sampled ones (docs/training.md)
-    cost_margin: float = 0.0
+    # settles on its boundary, and the deterministic policy on fixed commands sat 0.02-0.04 above the stochastic one
+    # on sampled ones; 0.15 also forced the trot earlier and gave HV 0.72 against 0.49 at 0 (docs/training.md)
+    cost_margin: float = 0.15
     # preference groups per update, and how their preferences are drawn: "dirichlet" (paper's best) or "hybrid"
     # (a 50/50 mix of one-hot and Dirichlet, paper appendix D.3). Hybrid by default: on the quadruped only the
     # runs that trained the one-hot corners gave a policy whose gait depends on w (docs/training.md)
