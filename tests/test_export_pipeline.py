@@ -262,16 +262,18 @@ def test_failed_verification_leaves_dir_untouched(tmp_path, env, exported, previ
     _assert_untouched(previous_export)
 
 
-def test_no_run_dir_exports_the_shipped_policy_or_says_none_is_shipped(tmp_path, capsys):
-    out = tmp_path / "out"
-    code = cli_main(["export", "--out", str(out)])
-    try:
-        shipped_policy_dir(TASK)
-    except CheckpointError:
-        assert code == 2 and "no shipped policy" in capsys.readouterr().err
-        assert not out.exists()
-    else:
-        assert code == 0 and (out / "policy.onnx").is_file()
+def test_no_run_dir_exports_the_policy_shipped_for_the_task(tmp_path, capsys):
+    for task, argv in (("quadruped", []), ("biped", ["--task", "biped"])):
+        out = tmp_path / task
+        assert cli_main(["export", *argv, "--out", str(out)]) == 0, capsys.readouterr().err
+        assert json.loads((out / "policy.json").read_text())["task"]["name"] == task
+        assert (out / "policy.onnx").is_file() and (out / "policy.pt").is_file()
+    assert cli_main(["export", "--task", "hexapod", "--out", str(tmp_path / "x")]) == 2
+    assert "no shipped policy for task 'hexapod'" in capsys.readouterr().err
+    assert cli_main(["export", str(shipped_policy_dir("biped")), "--task", "quadruped", "--out",
+                     str(tmp_path / "y")]) == 2
+    assert "quadruped" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 
 def test_runner_observation_equals_env_on_random_states(exported, env):

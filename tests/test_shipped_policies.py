@@ -17,8 +17,10 @@ from legged_cmorl.shipping import CHECK_SETTINGS, short_check
 SHIPPED = sorted(p.name for p in SHIPPED_POLICIES_DIR.glob("*") if (p / "checkpoints" / "latest.pt").is_file())
 
 
-def test_the_quadruped_policy_is_shipped():
-    assert "quadruped" in SHIPPED, f"shipped: {SHIPPED}"
+def test_a_policy_is_shipped_for_every_task():
+    from legged_cmorl.envs import list_tasks
+
+    assert SHIPPED == sorted(list_tasks()), f"shipped: {SHIPPED}"
 
 
 @pytest.mark.parametrize("task", SHIPPED)

@@ -1,4 +1,4 @@
-"""`legged-cmorl export [RUN_DIR] --out DIR`: write policy.onnx, policy.pt and policy.json (see docs/export.md)."""
+"""`legged-cmorl export [RUN_DIR] [--task TASK] --out DIR`: write policy.onnx, policy.pt and policy.json (see docs/export.md)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,9 @@ import sys
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", nargs="?", help="run folder or .pt checkpoint (default: the shipped policy)")
+    parser.add_argument("--task", default=None,
+                        help="without RUN_DIR: whose shipped policy to export (default quadruped); with RUN_DIR: "
+                             "the task the checkpoint must be of")
     parser.add_argument("--out", required=True, help="output folder (created; files in it are replaced atomically)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
 
@@ -19,7 +22,7 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.export.pipeline import ExportError, export_policy
 
     try:
-        result = export_policy(args.run_dir, args.out)
+        result = export_policy(args.run_dir, args.out, task=args.task)
     except (CheckpointError, ExportError) as exc:
         print(f"legged-cmorl export: error: {exc}", file=sys.stderr)
         return 2

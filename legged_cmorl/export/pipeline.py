@@ -118,10 +118,12 @@ def _install(tmp: Path, out_dir: Path) -> dict[str, Path]:
     return installed
 
 
-def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike) -> ExportResult:
-    """Export the run folder / checkpoint `source` (None: the shipped policy) into `out_dir`."""
-    source = shipped_policy_dir() if source is None else source
-    policy = load_policy(source)
+def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
+                  task: str | None = None) -> ExportResult:
+    """Export the run folder / checkpoint `source` (None: the policy shipped for `task`, default quadruped) into
+    `out_dir`. With both given, the checkpoint must be of `task`."""
+    source = shipped_policy_dir(task or "quadruped") if source is None else source
+    policy = load_policy(source, expect_task=task)
     _check_finite(policy)
     env = _make_env(policy)
     doc = build_policy_json(policy.meta, env)
