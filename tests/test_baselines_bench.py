@@ -36,6 +36,20 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     png = (out / "learning_curves.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
+    # --reuse: the finished runs are evaluated again, not retrained (their files stay byte-identical)
+    trained = {p: p.read_bytes() for p in (out / "runs").rglob("*") if p.is_file() and "eval" not in p.parts}
+    assert cli_main([*args, "--reuse"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert [r.get("reused") for r in again["methods"]["ppo-lag"]["runs"]] == [True, True]
+    assert [r["hypervolume"] for r in again["methods"]["ppo-lag"]["runs"]] == hv
+    assert {p: p.read_bytes() for p in trained} == trained
+    # a run of other settings (here: another budget) is not reused; without --force it is refused, not replaced
+    other = [a if a != "200" else "400" for a in args]
+    assert cli_main([*other, "--reuse"]) == 0
+    refused = json.loads(capsys.readouterr().out)["methods"]["ppo-lag"]["runs"]
+    assert all(r["status"] == "failed" and "already holds a run" in r["error"] for r in refused)
+    assert {p: p.read_bytes() for p in trained} == trained
+
 
 def test_a_method_the_trainer_rejects_is_reported_as_failed(tmp_path: Path) -> None:
     result = _train_subprocess("no-such-algo", "quadruped", 1, 4, 4, 0, tmp_path / "run", False)

@@ -88,6 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluation seconds per episode (default 10)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/bench-learn-<time>)")
     parser.add_argument("--force", action="store_true", help="replace runs already in OUT/runs")
+    parser.add_argument("--reuse", action="store_true",
+                        help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
+                             "instead of training it again (others train as usual)")
     parser.add_argument("--json", action="store_true", help="print the result document as JSON")
 
 
@@ -131,6 +134,29 @@ def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: 
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "process_wall_s": time.perf_counter() - start}
     return {"status": "ok", "process_wall_s": time.perf_counter() - start, "wall_time_s": summary["wall_time_s"]}
+
+
+def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
+                 run_dir: Path) -> dict[str, Any] | None:
+    """The training row of a run already in `run_dir` that is exactly the one this benchmark would train (same
+    method, task, seed, envs, steps and iterations, all of them logged), or None when there is no such run.
+    `--reuse` evaluates it instead of training it again, so an interrupted benchmark, or runs trained beforehand
+    with `legged-cmorl train`, cost no second training."""
+    try:
+        config = json.loads((run_dir / "config.json").read_text())
+        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    except (OSError, ValueError):
+        return None
+    run = config.get("run", {}) if isinstance(config, dict) else {}
+    task_of_run = run.get("task", config.get("env", {}).get("task"))
+    wanted = {"algo": algo, "seed": seed, "num_envs": num_envs, "steps_per_env": steps, "iterations": iterations}
+    if task_of_run != task or any(run.get(k) != v for k, v in wanted.items()):
+        return None
+    if len(rows) != iterations or rows[-1].get("iteration") != iterations:
+        return None
+    times = [r.get("time/iteration") for r in rows]
+    wall = float(np.sum(times)) if all(isinstance(t, (int, float)) for t in times) else float("nan")
+    return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": wall}
 
 
 # ------------------------------------------------------------------------------------------------------ evaluation
@@ -235,7 +261,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
 # ------------------------------------------------------------------------------------------------------ main
 def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
-                  force: bool = False, log=sys.stderr) -> dict[str, Any]:
+                  force: bool = False, reuse: bool = False, log=sys.stderr) -> dict[str, Any]:
     from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
 
@@ -252,9 +278,13 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
             run_dir = out / "runs" / f"{algo}-seed{seed}"
             print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
                   flush=True)
-            train = (_train_ppo_lag if algo == BASELINE else
-                     lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
-                                                             run_dir, force)
+            train = reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir) if reuse else None
+            if train is None:
+                train = (_train_ppo_lag if algo == BASELINE else
+                         lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
+                                                                 run_dir, force)
+            else:
+                print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
             row = {"seed": seed, "run_dir": str(run_dir), **train}
             if train["status"] == "ok":
                 try:
@@ -296,7 +326,8 @@ def main(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / f"bench-learn-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         doc = run_benchmark(args.task, args.budget, args.seeds, args.algos, args.num_envs, args.steps_per_env, out,
-                            grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force)
+                            grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
+                            reuse=args.reuse)
     except ValueError as exc:
         print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)
         return 2
