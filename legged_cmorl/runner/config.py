@@ -11,6 +11,8 @@ import typing
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any, Callable
 
+import numpy as np
+
 from legged_cmorl.algo.modules import NetworkConfig
 
 
@@ -307,8 +309,6 @@ def load_config_file(path: Any) -> TrainConfig:
 assert is_dataclass(TrainConfig)
 
 
-def training_thresholds(thresholds: Any, cost_margin: float) -> Any:
+def training_thresholds(thresholds: Any, cost_margin: float) -> np.ndarray:
     """The per-step thresholds a trainer enforces: d * (1 - cost_margin) (the `cost_margin` fields)."""
-    import numpy as np
-
     return np.asarray(thresholds, dtype=np.float64) * (1.0 - float(cost_margin))

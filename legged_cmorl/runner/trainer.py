@@ -164,6 +164,7 @@ class Trainer:
             metrics[f"costs_discounted/{name}"] = float(mean_cost[k]) * scale
             metrics[f"thresholds_discounted/{name}"] = float(self.env.constraint_thresholds[k]) * scale
             metrics[f"costs_violation/{name}"] = float(mean_cost[k] > self.env.constraint_thresholds[k])
+            metrics[f"thresholds_enforced/{name}"] = float(self.updater.thresholds[k])  # d (1 - cost_margin)
         if self.recent_lengths:
             metrics["episodes/length"] = float(np.mean(self.recent_lengths))
             ret = np.mean(np.stack(list(self.recent_returns)), axis=0)
