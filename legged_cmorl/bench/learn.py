@@ -276,10 +276,10 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
         runs = []
         for seed in range(seeds):
             run_dir = out / "runs" / f"{algo}-seed{seed}"
-            print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
-                  flush=True)
             train = reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir) if reuse else None
             if train is None:
+                print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
+                      flush=True)
                 train = (_train_ppo_lag if algo == BASELINE else
                          lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
                                                                  run_dir, force)
