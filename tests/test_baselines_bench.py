@@ -49,6 +49,14 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     refused = json.loads(capsys.readouterr().out)["methods"]["ppo-lag"]["runs"]
     assert all(r["status"] == "failed" and "already holds a run" in r["error"] for r in refused)
     assert {p: p.read_bytes() for p in trained} == trained
+    # nor is a run whose config differs from today's defaults in any other setting
+    config_path = out / "runs" / "ppo-lag-seed0" / "config.json"
+    config = json.loads(config_path.read_text())
+    config["ppo_lag"]["clip_param"] = 0.3
+    config_path.write_text(json.dumps(config))
+    assert cli_main([*args, "--reuse"]) == 0
+    rows = json.loads(capsys.readouterr().out)["methods"]["ppo-lag"]["runs"]
+    assert "already holds a run" in rows[0]["error"] and rows[1].get("reused") is True
 
 
 def test_a_method_the_trainer_rejects_is_reported_as_failed(tmp_path: Path) -> None:

@@ -139,7 +139,8 @@ def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: 
 def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
                  run_dir: Path) -> dict[str, Any] | None:
     """The training row of a run already in `run_dir` that is exactly the one this benchmark would train (same
-    method, task, seed, envs, steps and iterations, all of them logged), or None when there is no such run.
+    method, task, seed, envs, steps and iterations, every other setting at today's default, all of it finished),
+    or None when there is no such run.
     `--reuse` evaluates it instead of training it again, so an interrupted benchmark, or runs trained beforehand
     with `legged-cmorl train`, cost no second training."""
     try:
@@ -152,6 +153,10 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     wanted = {"algo": algo, "seed": seed, "num_envs": num_envs, "steps_per_env": steps, "iterations": iterations}
     if task_of_run != task or any(run.get(k) != v for k, v in wanted.items()):
         return None
+    from legged_cmorl.shipping import changed_settings
+
+    if [item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")]:
+        return None  # trained with settings other than the defaults this benchmark trains with
     if len(rows) != iterations or rows[-1].get("iteration") != iterations:
         return None
     times = [r.get("time/iteration") for r in rows]
