@@ -28,6 +28,7 @@ from typing import Any
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from legged_cmorl.io import atomic_write_text
 from legged_cmorl.policy import SHIPPED_POLICIES_DIR
+from legged_cmorl.runner.config import changed_settings
 
 # The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed commands, 6 s each.
 CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0}
@@ -49,32 +50,6 @@ def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
               for p in report["points"]]
     return {"settings": dict(s), "constraint_names": report["constraint_names"],
             "thresholds": report["thresholds"], "points": points}
-
-
-# Settings the reproduce command passes as flags, not as `--set`.
-_FLAG_KEYS = {"run.task", "run.algo", "run.iterations", "run.num_envs", "run.seed"}
-
-
-def changed_settings(config: dict[str, Any]) -> list[str]:
-    """`KEY=VALUE` for every setting of a run's config.json that differs from today's default (flags aside), so
-    the reproduce command states the whole run rather than trusting that the defaults did not move since."""
-    if config.get("run", {}).get("algo") == "ppo-lag":
-        from legged_cmorl.baselines.config import PpoLagConfig
-
-        defaults = PpoLagConfig().to_dict()
-    else:
-        from legged_cmorl.runner.config import TrainConfig
-
-        defaults = TrainConfig().to_dict()
-    out = []
-    for section, values in defaults.items():
-        for key, default in values.items():
-            name = f"{section}.{key}"
-            value = config.get(section, {}).get(key, default)
-            if name in _FLAG_KEYS or value == default:
-                continue
-            out.append(f"{name}={value if isinstance(value, str) else json.dumps(value)}")
-    return out
 
 
 def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:

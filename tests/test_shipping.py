@@ -65,8 +65,7 @@ def test_a_failed_ship_leaves_the_shipped_folder_as_it_was(tmp_path):
 
 def test_the_reproduce_command_restates_every_setting_that_differs_from_the_defaults():
     """Parsing the `--set` items back onto today's defaults gives the run's config exactly (flags aside)."""
-    from legged_cmorl.runner.config import TrainConfig, apply_overrides
-    from legged_cmorl.shipping import changed_settings
+    from legged_cmorl.runner.config import TrainConfig, apply_overrides, changed_settings
 
     config = TrainConfig()
     apply_overrides(config, ["comoga.cost_margin=0.35", "comoga.warmup_preferences=[[0.5,0.5]]",

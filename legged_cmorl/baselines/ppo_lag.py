@@ -126,7 +126,8 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     torch.manual_seed(run_cfg.seed)
     names = list(env.constraint_names)
     log = _IterationLog(run_dir, names, p.multiplier_lr, run_cfg.iterations, console)
-    multipliers = LagrangeMultipliers(training_thresholds(env.constraint_thresholds, p.cost_margin), lr=p.multiplier_lr, initial=p.multiplier_init)
+    multipliers = LagrangeMultipliers(training_thresholds(env.constraint_thresholds, p.cost_margin),
+                                      lr=p.multiplier_lr, initial=p.multiplier_init)
     vec = PreferenceLagrangianVecEnv(env, multipliers, steps_per_iteration=run_cfg.steps_per_env, seed=run_cfg.seed,
                                      dirichlet_alpha=p.dirichlet_alpha, gamma=p.gamma, fall_cost=p.fall_cost,
                                      on_iteration=log)

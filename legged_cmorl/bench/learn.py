@@ -153,7 +153,7 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     wanted = {"algo": algo, "seed": seed, "num_envs": num_envs, "steps_per_env": steps, "iterations": iterations}
     if task_of_run != task or any(run.get(k) != v for k, v in wanted.items()):
         return None
-    from legged_cmorl.shipping import changed_settings
+    from legged_cmorl.runner.config import changed_settings
 
     if [item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")]:
         return None  # trained with settings other than the defaults this benchmark trains with

@@ -1,4 +1,5 @@
-"""`legged-cmorl export [RUN_DIR] [--task TASK] --out DIR`: write policy.onnx, policy.pt and policy.json (see docs/export.md)."""
+"""`legged-cmorl export [RUN_DIR] [--task TASK] --out DIR`: write policy.onnx, policy.pt and policy.json
+(see docs/export.md)."""
 
 from __future__ import annotations
 

@@ -309,6 +309,31 @@ def load_config_file(path: Any) -> TrainConfig:
 assert is_dataclass(TrainConfig)
 
 
+# Settings `legged-cmorl train` takes as its own flags (--task, --algo, --iterations, --num-envs, --seed).
+TRAIN_FLAG_KEYS = frozenset({"run.task", "run.algo", "run.iterations", "run.num_envs", "run.seed"})
+
+
+def changed_settings(config: dict[str, Any]) -> list[str]:
+    """`KEY=VALUE` for every setting of a run's config.json that differs from today's default (train's own flags
+    aside), so a reproduce command states the whole run rather than trusting that the defaults did not move since,
+    and a benchmark can tell a run trained with other settings from its own."""
+    if config.get("run", {}).get("algo") == "ppo-lag":
+        from legged_cmorl.baselines.config import PpoLagConfig  # imports this module: not at the top
+
+        defaults = PpoLagConfig().to_dict()
+    else:
+        defaults = TrainConfig().to_dict()
+    out = []
+    for section, values in defaults.items():
+        for key, default in values.items():
+            name = f"{section}.{key}"
+            value = config.get(section, {}).get(key, default)
+            if name in TRAIN_FLAG_KEYS or value == default:
+                continue
+            out.append(f"{name}={value if isinstance(value, str) else json.dumps(value)}")
+    return out
+
+
 def training_thresholds(thresholds: Any, cost_margin: float) -> np.ndarray:
     """The per-step thresholds a trainer enforces: d * (1 - cost_margin) (the `cost_margin` fields)."""
     return np.asarray(thresholds, dtype=np.float64) * (1.0 - float(cost_margin))
