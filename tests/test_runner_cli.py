@@ -114,3 +114,13 @@ def test_bench_update_reports_the_split_and_the_ppo_baseline(capsys):
     ratio = out["comoga_s"]["iteration"] / out["ppo_s"]["iteration"]
     assert abs(out["ratio_iteration_comoga_over_ppo"] - ratio) < 1e-9
     assert out["batch"] == 64 and out["qp_fraction_of_iteration"] < 1
+    assert out["overrides"] == []
+
+
+def test_bench_update_takes_config_overrides_and_names_a_bad_key(capsys):
+    args = ["bench", "update", "--num-envs", "16", "--steps", "4", "--iterations", "1", "--warmup", "0"]
+    assert main([*args, "--set", "comoga.num_groups=2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["num_groups"] == 2 and out["overrides"] == ["comoga.num_groups=2"]
+    assert main([*args, "--set", "comoga.nope=1"]) == 2
+    assert "comoga.nope" in capsys.readouterr().err

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations of each first")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the trainer's default is 1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="a CoMOGA config override (as `legged-cmorl train --set`), repeatable; PPO is unchanged")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -77,7 +79,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     config = apply_overrides(TrainConfig(), [f"run.task={args.task}", f"run.num_envs={args.num_envs}",
                                              f"run.steps_per_env={args.steps}", f"run.seed={args.seed}",
                                              # time the universal phase: warm-up iterations skip distillation
-                                             "comoga.warmup_iterations=0"])
+                                             "comoga.warmup_iterations=0", *args.overrides])
     trainer = Trainer(config, make(args.task, num_envs=args.num_envs, seed=args.seed))
     runner, ppo_times = _ppo_runner(make(args.task, num_envs=args.num_envs, seed=args.seed + 1), args.steps,
                                     list(config.network.actor_hidden))
@@ -107,7 +109,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "benchmark": "update", "task": args.task, "num_envs": args.num_envs, "steps_per_env": args.steps,
         "batch": batch, "iterations": args.iterations, "torch_threads": args.threads,
         "num_groups": config.comoga.num_groups, "fisher_fraction": config.comoga.fisher_fraction,
-        "cg_iters": config.comoga.cg_iters, "machine": f"{platform.machine()} {os.cpu_count()} cpu",
+        "cg_iters": config.comoga.cg_iters, "overrides": list(args.overrides),
+        "machine": f"{platform.machine()} {os.cpu_count()} cpu",
         "load_average_1min": os.getloadavg()[0],
         "comoga_s": comoga, "ppo_s": ppo,
         "ratio_iteration_comoga_over_ppo": comoga["iteration"] / ppo["iteration"],
@@ -121,7 +124,13 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
-    result = measure(args)
+    from legged_cmorl.runner.config import ConfigError
+
+    try:
+        result = measure(args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(result, indent=2))
     else:
