@@ -56,6 +56,9 @@ def test_interrupted_and_resumed_legged_training_equals_the_uninterrupted_run(tm
     for row in rows_b:
         assert np.isfinite(row["objectives/velocity_tracking"]) and np.isfinite(row["kl_old_new"])
         assert row["modes/normal"] + row["modes/recovery"] == 2
+        # one explained variance per objective head and per constraint head; at most 1 by definition
+        assert all(row[f"critic_explained_variance/{i}"] <= 1 for i in range(2))
+        assert all(row[f"cost_critic_explained_variance/{k}"] <= 1 for k in range(3))
     assert all(row["episodes/ended"] > 0 for row in rows_b[1:])  # resets happened on both sides of the resume
 
 

@@ -330,9 +330,12 @@ class ComogaUpdater:
                 losses.append(float(loss.detach()))
         with torch.no_grad():
             ev_r = 1 - (self.reward_critic(obs_n, w) - ret_r).var(0) / ret_r.var(0).clamp_min(1e-8)
+            ev_c = 1 - (self.cost_critic(obs_n, w) - ret_c).var(0) / ret_c.var(0).clamp_min(1e-8)
         out = {"critic_loss": float(np.mean(losses)) if losses else float("nan")}
         for i, value in enumerate(ev_r.tolist()):
             out[f"critic_explained_variance/{i}"] = value
+        for k, value in enumerate(ev_c.tolist()):
+            out[f"cost_critic_explained_variance/{k}"] = value
         return out
 
     def distill(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]],
