@@ -45,9 +45,8 @@ def test_interrupted_and_resumed_legged_training_equals_the_uninterrupted_run(tm
     assert b["trainer_state"]["env_state"]["task"] == task
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), f"actor.{key}"
-    for critic in ("reward_critic", "cost_critic"):
-        for key, value in a["trainer_state"][critic].items():
-            assert torch.equal(value, b["trainer_state"][critic][key]), f"{critic}.{key}"
+    for key, value in a["trainer_state"]["critic"].items():
+        assert torch.equal(value, b["trainer_state"]["critic"][key]), f"critic.{key}"
     assert np.array_equal(a["trainer_state"]["obs"], b["trainer_state"]["obs"])
 
     rows_a, rows_b = read_metrics(full), read_metrics(part)

@@ -18,12 +18,12 @@ from legged_cmorl.runner.logger import read_metrics
 from legged_cmorl.runner.session import RunDirError, Session
 
 
-def small_config(iterations: int = 4, **env) -> TrainConfig:
+def small_config(iterations: int = 4, critic_trunk: str = "separate") -> TrainConfig:
     config = TrainConfig()
     apply_overrides(config, [
         "run.task=analytic", "run.num_envs=16", "run.steps_per_env=6", f"run.iterations={iterations}",
         "run.save_interval=2", "comoga.num_groups=2", "comoga.distill_epochs=2", "comoga.critic_epochs=2",
-        "network.actor_hidden=[16]", "network.critic_hidden=[16]",
+        "network.actor_hidden=[16]", "network.critic_hidden=[16]", f"network.critic_trunk={critic_trunk}",
     ])
     return config
 
@@ -37,11 +37,12 @@ def _numbers(rows):
     return [{k: v for k, v in row.items() if "time" not in k and not k.startswith("perf/")} for row in rows]
 
 
-def test_resume_continues_bit_identically(tmp_path):
-    full = Session.new(small_config(4), tmp_path / "full", env_factory=analytic_factory())
+@pytest.mark.parametrize("trunk", ["separate", "shared"])
+def test_resume_continues_bit_identically(tmp_path, trunk):
+    full = Session.new(small_config(4, trunk), tmp_path / "full", env_factory=analytic_factory())
     full.run(progress=False)
 
-    part = Session.new(small_config(2), tmp_path / "part", env_factory=analytic_factory())
+    part = Session.new(small_config(2, trunk), tmp_path / "part", env_factory=analytic_factory())
     part.run(progress=False)
     resumed = Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
     assert resumed.exact_resume and resumed.resumed_from == 2
@@ -52,14 +53,61 @@ def test_resume_continues_bit_identically(tmp_path):
     assert a["iteration"] == b["iteration"] == 4
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key
-    for key, value in a["trainer_state"]["reward_critic"].items():
-        assert torch.equal(value, b["trainer_state"]["reward_critic"][key]), key
+    for key, value in a["trainer_state"]["critic"].items():
+        assert torch.equal(value, b["trainer_state"]["critic"][key]), key
     assert _numbers(read_metrics(tmp_path / "full")) == _numbers(read_metrics(tmp_path / "part"))
     assert json.loads((tmp_path / "part" / "config.json").read_text())["run"]["iterations"] == 4
     assert sorted(p.name for p in (tmp_path / "part" / "checkpoints").iterdir()) == [
         "iter_000002.pt", "iter_000004.pt", "latest.pt"]
     policy = load_policy(tmp_path / "part")  # the checkpoint is a policy file for evaluation/export too
     assert policy.meta["task"] == "analytic" and policy.num_objectives == 2
+
+
+def _as_two_critic_checkpoint(path):
+    """Rewrite a separate-trunk checkpoint in the layout written before the critics were one module."""
+    payload = torch.load(path, weights_only=False)
+    state = payload["trainer_state"]
+    critic = state.pop("critic")
+    state["reward_critic"] = {k[len("reward."):]: v for k, v in critic.items() if k.startswith("reward.")}
+    state["cost_critic"] = {k[len("cost."):]: v for k, v in critic.items() if k.startswith("cost.")}
+    scale = state["updater"].pop("value_scale")
+    n = state["reward_critic"]["net.2.bias"].numel()  # [16]-wide critic: net.0 linear, net.1 ELU, net.2 heads
+    state["updater"]["reward_scale"] = {"mean": scale["mean"][:n], "std": scale["std"][:n],
+                                        "initialised": scale["initialised"]}
+    state["updater"]["cost_scale"] = {"mean": scale["mean"][n:], "std": scale["std"][n:],
+                                      "initialised": scale["initialised"]}
+    torch.save(payload, path)
+
+
+def test_checkpoints_with_two_separate_critics_still_resume_exactly(tmp_path):
+    full = Session.new(small_config(4), tmp_path / "full", env_factory=analytic_factory())
+    full.run(progress=False)
+    part = Session.new(small_config(2), tmp_path / "part", env_factory=analytic_factory())
+    part.run(progress=False)
+    _as_two_critic_checkpoint(tmp_path / "part" / "checkpoints" / "latest.pt")
+    # and as written then: neither the checkpoint's network record nor config.json knew critic_trunk
+    payload = torch.load(tmp_path / "part" / "checkpoints" / "latest.pt", weights_only=False)
+    del payload["network"]["critic_trunk"]
+    torch.save(payload, tmp_path / "part" / "checkpoints" / "latest.pt")
+    assert "reward_critic" in load_checkpoint(tmp_path / "part")["trainer_state"]
+
+    config_path = tmp_path / "part" / "config.json"
+    as_written = config_path.read_text()
+    shared = json.loads(as_written)
+    shared["network"]["critic_trunk"] = "shared"
+    config_path.write_text(json.dumps(shared))
+    with pytest.raises(CheckpointError, match="network: expected .*'critic_trunk': 'shared'.* got .*'separate'"):
+        Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
+    legacy = json.loads(as_written)
+    del legacy["network"]["critic_trunk"]
+    config_path.write_text(json.dumps(legacy))  # a key missing from an old config means the value it trained with
+
+    resumed = Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
+    resumed.run(progress=False)
+    a, b = load_checkpoint(tmp_path / "full"), load_checkpoint(tmp_path / "part")
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    assert _numbers(read_metrics(tmp_path / "full")) == _numbers(read_metrics(tmp_path / "part"))
 
 
 def test_resume_drops_metrics_logged_after_the_checkpoint(tmp_path):

@@ -8,7 +8,7 @@ import torch
 
 from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl
 from legged_cmorl.algo.fisher import make_fisher_vp
-from legged_cmorl.algo.modules import MultiHeadCritic, NetworkConfig, build_actor
+from legged_cmorl.algo.modules import NetworkConfig, build_actor, build_critic
 from legged_cmorl.runner.config import ComogaConfig
 
 
@@ -17,9 +17,9 @@ def _setup(seed: int = 0, obs_dim: int = 6, n: int = 2, m: int = 1, act: int = 3
     actor = build_actor(obs_dim, n, act, NetworkConfig(actor_hidden=[32, 32], init_std=0.5))
     with torch.no_grad():  # a non-trivial mean function (the default last layer is scaled down to ~0)
         actor.mean_net[-1].weight.normal_(0.0, 0.3)
-    critics = (MultiHeadCritic(obs_dim, n, n, [16], "elu"), MultiHeadCritic(obs_dim, n, m, [16], "elu"))
+    critic = build_critic(obs_dim, n, m, NetworkConfig(critic_hidden=[16]))
     config = ComogaConfig(distill_epochs=30, distill_minibatches=2, distill_lr=1e-3)
-    updater = ComogaUpdater(actor, *critics, config, np.zeros(m, np.float32), torch.Generator().manual_seed(seed))
+    updater = ComogaUpdater(actor, critic, config, np.zeros(m, np.float32), torch.Generator().manual_seed(seed))
     return actor, updater
 
 
@@ -122,3 +122,36 @@ def test_kl_check_halves_a_step_whose_true_kl_leaves_the_region_and_keeps_one_in
     assert kl == pytest.approx(true_kl(kept), rel=1e-4)
     assert kl <= c.kl_backtrack_ratio * c.max_kl
     assert true_kl(2 * kept) > c.kl_backtrack_ratio * c.max_kl  # one halving fewer would still be outside
+
+
+@pytest.mark.parametrize("trunk", ["separate", "shared"])
+def test_value_scale_moves_its_statistics_without_changing_any_value(trunk):
+    """PopArt property: when the return statistics move, the rescaled output layers leave V(s, w) unchanged, for
+    every head of either critic layout (objective heads first, then constraint heads)."""
+    from legged_cmorl.algo.comoga_update import ValueScale
+
+    torch.manual_seed(0)
+    n, m = 2, 3
+    critic = build_critic(5, n, m, NetworkConfig(critic_hidden=[16], critic_trunk=trunk))
+    scale = ValueScale(n + m, rate=0.5)
+    scale.initialise(torch.rand(100, n + m), gamma=0.9)
+    obs, w = torch.randn(64, 5), torch.rand(64, n)
+    before = scale.value(critic)(obs, w)
+    assert before.shape == (64, n + m)
+    returns = torch.randn(200, n + m) * torch.tensor([1.0, 5.0, 0.1, 2.0, 30.0]) + 7.0
+    mean0, std0 = scale.mean.clone(), scale.std.clone()
+    scale.track(returns, critic)
+    assert (scale.mean - mean0).abs().min() > 0.1 and (scale.std - std0).abs().min() > 0.01  # every head moved
+    torch.testing.assert_close(scale.value(critic)(obs, w), before, rtol=1e-5, atol=1e-4)
+
+
+def test_critic_trunk_setting_is_checked_and_old_configs_mean_separate_trunks():
+    from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides, changed_settings
+
+    with pytest.raises(ConfigError, match="network.critic_trunk"):
+        apply_overrides(TrainConfig(), ["network.critic_trunk=wide"])
+    old = TrainConfig().to_dict()
+    del old["network"]["critic_trunk"]  # a config.json written before the setting existed
+    assert TrainConfig.from_dict(old).network.critic_trunk == "separate"
+    today_separate = TrainConfig().network.critic_trunk == "separate"
+    assert ("network.critic_trunk=separate" in changed_settings(old)) == (not today_separate)

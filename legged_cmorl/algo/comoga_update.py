@@ -35,7 +35,7 @@ from torch import nn
 
 from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.gae import gae
-from legged_cmorl.algo.modules import MultiHeadCritic, UniversalActor
+from legged_cmorl.algo.modules import UniversalActor
 from legged_cmorl.algo.storage import Rollout, bootstrap_values
 from legged_cmorl.runner.config import ComogaConfig
 
@@ -130,7 +130,7 @@ class ValueScale:
         self.initialised = False
         self.rate = rate
 
-    def value(self, critic: MultiHeadCritic) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    def value(self, critic: nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         return lambda obs_n, w: self.mean + self.std * critic(obs_n, w)
 
     def initialise(self, per_step: torch.Tensor, gamma: float) -> None:
@@ -140,13 +140,15 @@ class ValueScale:
         self.initialised = True
 
     @torch.no_grad()
-    def track(self, returns: torch.Tensor, critic: MultiHeadCritic) -> None:
+    def track(self, returns: torch.Tensor, critic: nn.Module) -> None:
+        """Move the statistics towards `returns` [..., heads]; `critic.output_layers()` names the layers to rescale."""
         flat = returns.reshape(-1, returns.shape[-1])
         new_mean = (1 - self.rate) * self.mean + self.rate * flat.mean(0)
         new_std = ((1 - self.rate) * self.std + self.rate * flat.std(0)).clamp_min(1e-2)
-        last = critic.net[-1]
-        last.weight.mul_((self.std / new_std)[:, None])
-        last.bias.copy_((self.std * last.bias + self.mean - new_mean) / new_std)
+        for last, heads in critic.output_layers():
+            old_s, old_m, new_s, new_m = self.std[heads], self.mean[heads], new_std[heads], new_mean[heads]
+            last.weight.mul_((old_s / new_s)[:, None])
+            last.bias.copy_((old_s * last.bias + old_m - new_m) / new_s)
         self.mean, self.std = new_mean, new_std
 
     def normalise(self, returns: torch.Tensor) -> torch.Tensor:
@@ -163,11 +165,11 @@ class ValueScale:
 class ComogaUpdater:
     """Owns the optimisers; `update(rollout, preferences, slices)` runs one iteration in place."""
 
-    def __init__(self, actor: UniversalActor, reward_critic: MultiHeadCritic, cost_critic: MultiHeadCritic,
-                 config: ComogaConfig, thresholds: np.ndarray, generator: torch.Generator,
-                 aggregate_fn: AggregateFn | None = None, objective_floor: np.ndarray | None = None,
-                 algo: str = "comoga") -> None:
-        self.actor, self.reward_critic, self.cost_critic = actor, reward_critic, cost_critic
+    def __init__(self, actor: UniversalActor, critic: nn.Module, config: ComogaConfig, thresholds: np.ndarray,
+                 generator: torch.Generator, aggregate_fn: AggregateFn | None = None,
+                 objective_floor: np.ndarray | None = None, algo: str = "comoga") -> None:
+        """`critic(obs_n, w)` gives [..., N + M] normalised values, objectives first (`modules.build_critic`)."""
+        self.actor, self.critic = actor, critic
         self.config = config
         self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
         num_objectives = actor.num_objectives
@@ -182,24 +184,21 @@ class ComogaUpdater:
         self.algo = algo
         # Lagrange multipliers of the Lagrangian baselines: projected dual ascent on the per-step cost excess
         self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init))
-        self.reward_scale = ValueScale(num_objectives)
-        self.cost_scale = ValueScale(len(self.thresholds))
+        self.num_objectives = num_objectives
+        self.value_scale = ValueScale(num_objectives + len(self.thresholds))
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
-        self.critic_optimizer = torch.optim.Adam(
-            list(reward_critic.parameters()) + list(cost_critic.parameters()), lr=config.critic_lr)
+        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
 
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:
         return {"actor_optimizer": self.actor_optimizer.state_dict(),
                 "critic_optimizer": self.critic_optimizer.state_dict(),
-                "reward_scale": self.reward_scale.state_dict(), "cost_scale": self.cost_scale.state_dict(),
-                "multipliers": self.multipliers.clone()}
+                "value_scale": self.value_scale.state_dict(), "multipliers": self.multipliers.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.reward_scale.load_state_dict(state["reward_scale"])
-        self.cost_scale.load_state_dict(state["cost_scale"])
+        self.value_scale.load_state_dict(state["value_scale"])
         self.multipliers = state["multipliers"].clone()
 
     # ---------------------------------------------------------------- pieces
@@ -207,12 +206,11 @@ class ComogaUpdater:
     def advantages(self, rollout: Rollout) -> dict[str, torch.Tensor]:
         """GAE per objective head and per constraint head (time-outs bootstrapped from the final observation)."""
         c = self.config
-        normalize = self.actor.normalize
-        if not self.reward_scale.initialised:
-            self.reward_scale.initialise(rollout.objectives, c.gamma)
-            self.cost_scale.initialise(rollout.costs, c.gamma)
-        v_r, nv_r = bootstrap_values(self.reward_scale.value(self.reward_critic), normalize, rollout)
-        v_c, nv_c = bootstrap_values(self.cost_scale.value(self.cost_critic), normalize, rollout)
+        n = self.num_objectives
+        if not self.value_scale.initialised:
+            self.value_scale.initialise(torch.cat([rollout.objectives, rollout.costs], dim=-1), c.gamma)
+        values, next_values = bootstrap_values(self.value_scale.value(self.critic), self.actor.normalize, rollout)
+        v_r, v_c, nv_r, nv_c = values[..., :n], values[..., n:], next_values[..., :n], next_values[..., n:]
         adv_r, ret_r = gae(rollout.objectives, v_r, nv_r, rollout.terminated, rollout.truncated, c.gamma, c.lam,
                            self.terminal_objective_values)
         adv_c, ret_c = gae(rollout.costs, v_c, nv_c, rollout.terminated, rollout.truncated, c.gamma, c.lam,
@@ -309,32 +307,28 @@ class ComogaUpdater:
         with torch.no_grad():
             obs_n = self.actor.normalize(rollout.obs[:steps].reshape(steps * envs, -1))
         w = rollout.preferences.repeat(steps, 1)
-        self.reward_scale.track(adv["ret_r"], self.reward_critic)
-        self.cost_scale.track(adv["ret_c"], self.cost_critic)
-        ret_r_raw = adv["ret_r"].reshape(steps * envs, -1)
-        ret_r = self.reward_scale.normalise(ret_r_raw)
-        ret_c = self.cost_scale.normalise(adv["ret_c"].reshape(steps * envs, -1))
+        returns = torch.cat([adv["ret_r"], adv["ret_c"]], dim=-1)
+        self.value_scale.track(returns, self.critic)
+        target = self.value_scale.normalise(returns.reshape(steps * envs, -1))
+        params = list(self.critic.parameters())
         total = steps * envs
         losses = []
         for _ in range(c.critic_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for idx in perm.chunk(c.critic_minibatches):
-                err_r = (self.reward_critic(obs_n[idx], w[idx]) - ret_r[idx]).square().mean(0)
-                err_c = (self.cost_critic(obs_n[idx], w[idx]) - ret_c[idx]).square().mean(0)
-                loss = err_r.sum() + err_c.sum()
+                loss = (self.critic(obs_n[idx], w[idx]) - target[idx]).square().mean(0).sum()
                 self.critic_optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                nn.utils.clip_grad_norm_(list(self.reward_critic.parameters()) + list(self.cost_critic.parameters()),
-                                         c.max_grad_norm)
+                nn.utils.clip_grad_norm_(params, c.max_grad_norm)
                 self.critic_optimizer.step()
                 losses.append(float(loss.detach()))
         with torch.no_grad():
-            ev_r = 1 - (self.reward_critic(obs_n, w) - ret_r).var(0) / ret_r.var(0).clamp_min(1e-8)
-            ev_c = 1 - (self.cost_critic(obs_n, w) - ret_c).var(0) / ret_c.var(0).clamp_min(1e-8)
+            ev = 1 - (self.critic(obs_n, w) - target).var(0) / target.var(0).clamp_min(1e-8)
+        n = self.num_objectives
         out = {"critic_loss": float(np.mean(losses)) if losses else float("nan")}
-        for i, value in enumerate(ev_r.tolist()):
+        for i, value in enumerate(ev[:n].tolist()):
             out[f"critic_explained_variance/{i}"] = value
-        for k, value in enumerate(ev_c.tolist()):
+        for k, value in enumerate(ev[n:].tolist()):
             out[f"cost_critic_explained_variance/{k}"] = value
         return out
 

@@ -25,6 +25,8 @@ class NetworkConfig:
     critic_hidden: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "elu"
     init_std: float = 0.5  # 1.0 (rsl_rl's default) made PPO and CoMOGA stand; 0.5 walked (docs/training.md)
+    # "separate": V_R and V_C on two trunks; "shared": one trunk with N + M heads, which halves the critic fit
+    critic_trunk: str = "separate"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -84,10 +86,48 @@ class MultiHeadCritic(nn.Module):
 
     def __init__(self, obs_dim: int, num_objectives: int, num_heads: int, hidden: list[int], activation: str) -> None:
         super().__init__()
+        self.num_heads = num_heads
         self.net = mlp(obs_dim + num_objectives, hidden, num_heads, activation)
 
     def forward(self, obs_n: torch.Tensor, preference: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs_n, preference], dim=-1))
+
+    def output_layers(self) -> list[tuple[nn.Linear, slice]]:
+        """The last linear layer and the heads it produces (`ValueScale` rescales it when the returns move)."""
+        return [(self.net[-1], slice(0, self.num_heads))]
+
+
+class CriticPair(nn.Module):
+    """V_R (N heads) and V_C (M heads) on two separate trunks, read as one critic with N + M outputs."""
+
+    def __init__(self, reward: MultiHeadCritic, cost: MultiHeadCritic) -> None:
+        super().__init__()
+        self.reward, self.cost = reward, cost
+        self.num_heads = reward.num_heads + cost.num_heads
+
+    def forward(self, obs_n: torch.Tensor, preference: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.reward(obs_n, preference), self.cost(obs_n, preference)], dim=-1)
+
+    def output_layers(self) -> list[tuple[nn.Linear, slice]]:
+        n = self.reward.num_heads
+        return [(self.reward.net[-1], slice(0, n)), (self.cost.net[-1], slice(n, self.num_heads))]
+
+
+CRITIC_TRUNKS = ("separate", "shared")
+
+
+def build_critic(obs_dim: int, num_objectives: int, num_constraints: int, config: NetworkConfig) -> nn.Module:
+    """The value critic: outputs [..., N + M], the N objective values first, then the M constraint values.
+
+    "shared" fits every head on one trunk (one forward and backward pass per minibatch instead of two); "separate"
+    keeps the objective and constraint values apart, as the algorithm was first trained here."""
+    hidden, act = config.critic_hidden, config.activation
+    if config.critic_trunk == "shared":
+        return MultiHeadCritic(obs_dim, num_objectives, num_objectives + num_constraints, hidden, act)
+    if config.critic_trunk == "separate":
+        return CriticPair(MultiHeadCritic(obs_dim, num_objectives, num_objectives, hidden, act),
+                          MultiHeadCritic(obs_dim, num_objectives, num_constraints, hidden, act))
+    raise ValueError(f"network.critic_trunk: expected one of {list(CRITIC_TRUNKS)}, got {config.critic_trunk!r}")
 
 
 def build_actor(obs_dim: int, num_objectives: int, action_dim: int, config: NetworkConfig) -> UniversalActor:

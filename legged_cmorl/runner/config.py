@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from legged_cmorl.algo.modules import NetworkConfig
+from legged_cmorl.algo.modules import CRITIC_TRUNKS, NetworkConfig
 
 
 @dataclass
@@ -110,11 +110,29 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
-        """Rebuild from config.json; unknown sections or keys raise ConfigError listing the valid ones."""
-        return fill_sections(cls(), data, validate)
+        """Rebuild from config.json; unknown sections or keys raise ConfigError listing the valid ones. A key that
+        a config written before it existed lacks takes the value such runs used (`LEGACY_VALUES`)."""
+        return fill_sections(cls(), with_legacy_values(data), validate)
 
     def flat_keys(self) -> list[str]:
         return flat_keys(self)
+
+
+# Settings added after runs had been written, with the value those runs were trained with: a config.json (or a
+# checkpoint's `network` record) without the key means this value, whatever today's default is.
+LEGACY_VALUES: dict[str, Any] = {"network.critic_trunk": "separate"}
+
+
+def with_legacy_values(data: Any) -> Any:
+    """`data` (a config.json object) with every `LEGACY_VALUES` key its present sections lack filled in."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    for name, value in LEGACY_VALUES.items():
+        section, key = name.split(".", 1)
+        if isinstance(out.get(section), dict) and key not in out[section]:
+            out[section] = {**out[section], key: value}
+    return out
 
 
 class ConfigError(ValueError):
@@ -289,6 +307,8 @@ def validate(config: TrainConfig) -> None:
          (c.distill_lr, c.critic_lr)),
         (c.min_std > 0, "comoga.min_std", "a number > 0", c.min_std),
         (config.network.init_std > 0, "network.init_std", "a number > 0", config.network.init_std),
+        (config.network.critic_trunk in CRITIC_TRUNKS, "network.critic_trunk", f"one of {list(CRITIC_TRUNKS)}",
+         config.network.critic_trunk),
     ]
     for ok, name, expected, got in checks:
         if not ok:
@@ -323,6 +343,7 @@ def changed_settings(config: dict[str, Any]) -> list[str]:
         defaults = PpoLagConfig().to_dict()
     else:
         defaults = TrainConfig().to_dict()
+        config = with_legacy_values(config)
     out = []
     for section, values in defaults.items():
         for key, default in values.items():

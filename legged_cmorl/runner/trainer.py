@@ -15,11 +15,11 @@ import numpy as np
 import torch
 
 from legged_cmorl.algo.comoga_update import AggregateFn, ComogaUpdater, group_slices
-from legged_cmorl.algo.modules import MultiHeadCritic, build_actor
+from legged_cmorl.algo.modules import build_actor, build_critic
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, CheckpointError
 from legged_cmorl.policy import validate_preference
-from legged_cmorl.runner.config import TrainConfig, training_thresholds
+from legged_cmorl.runner.config import TrainConfig, training_thresholds, with_legacy_values
 
 
 def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives: int, method: str,
@@ -37,6 +37,22 @@ def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives
     return w.astype(np.float32)
 
 
+def upgrade_two_critic_state(state: dict[str, Any]) -> dict[str, Any]:
+    """A trainer state with `reward_critic` / `cost_critic` and their two value scales (checkpoints written before
+    the critics became one N + M-head module) in today's layout: the same weights, as a `CriticPair`."""
+    state = dict(state)
+    critic = {f"reward.{k}": v for k, v in state.pop("reward_critic").items()}
+    critic.update({f"cost.{k}": v for k, v in state.pop("cost_critic").items()})
+    state["critic"] = critic
+    updater = dict(state["updater"])
+    reward, cost = updater.pop("reward_scale"), updater.pop("cost_scale")
+    updater["value_scale"] = {"mean": torch.cat([reward["mean"], cost["mean"]]),
+                              "std": torch.cat([reward["std"], cost["std"]]),
+                              "initialised": bool(reward["initialised"] and cost["initialised"])}
+    state["updater"] = updater
+    return state
+
+
 class Trainer:
     """CoMOGA on one batched env. Call `train_iteration()` repeatedly; each returns that iteration's metrics."""
 
@@ -49,15 +65,12 @@ class Trainer:
         self.num_constraints = int(env.num_constraints)
         torch.manual_seed(run.seed)  # network initialisation only; everything later uses the generators below
         self.actor = build_actor(env.obs_dim, self.num_objectives, env.action_dim, config.network)
-        hidden, act = config.network.critic_hidden, config.network.activation
-        self.reward_critic = MultiHeadCritic(env.obs_dim, self.num_objectives, self.num_objectives, hidden, act)
-        self.cost_critic = MultiHeadCritic(env.obs_dim, self.num_objectives, max(1, self.num_constraints), hidden,
-                                           act)
+        self.critic = build_critic(env.obs_dim, self.num_objectives, self.num_constraints, config.network)
         self.generator = torch.Generator().manual_seed(run.seed + 1)
         self.np_rng = np.random.default_rng(run.seed + 2)
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
-        self.updater = ComogaUpdater(self.actor, self.reward_critic, self.cost_critic, c,
+        self.updater = ComogaUpdater(self.actor, self.critic, c,
                                      training_thresholds(env.constraint_thresholds, c.cost_margin), self.generator,
                                      aggregate_fn, floor, run.algo)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
@@ -185,8 +198,7 @@ class Trainer:
         return {
             "iteration": self.iteration,
             "config": self.config.to_dict(),
-            "reward_critic": self.reward_critic.state_dict(),
-            "cost_critic": self.cost_critic.state_dict(),
+            "critic": self.critic.state_dict(),
             "updater": self.updater.state_dict(),
             "generator": self.generator.get_state(),
             "np_rng": self.np_rng.bit_generator.state,
@@ -202,8 +214,9 @@ class Trainer:
     def load_state_dict(self, state: dict[str, Any], actor_state: dict[str, Any]) -> bool:
         """Restore everything; returns True when the env's own state was restored (exact resume)."""
         self.actor.load_state_dict(actor_state)
-        self.reward_critic.load_state_dict(state["reward_critic"])
-        self.cost_critic.load_state_dict(state["cost_critic"])
+        if "reward_critic" in state:  # written before the two critics became one module (separate trunks)
+            state = upgrade_two_critic_state(state)
+        self.critic.load_state_dict(state["critic"])
         self.updater.load_state_dict(state["updater"])
         self.generator.set_state(state["generator"])
         self.np_rng.bit_generator.state = state["np_rng"]
@@ -254,9 +267,10 @@ def check_resumable(payload: dict[str, Any], trainer: Trainer) -> None:
                 "obs_dim": int(env.obs_dim), "action_dim": int(env.action_dim),
                 "num_objectives": trainer.num_objectives, "num_constraints": trainer.num_constraints,
                 "network": trainer.config.network.to_dict()}
+    recorded = {**payload, "network": with_legacy_values({"network": payload.get("network")})["network"]}
     for key, value in expected.items():
-        if payload.get(key) != value:
-            raise CheckpointError(f"{path}: {key}: expected {value!r} (this run), got {payload.get(key)!r}")
+        if recorded.get(key) != value:
+            raise CheckpointError(f"{path}: {key}: expected {value!r} (this run), got {recorded.get(key)!r}")
     if "trainer_state" not in payload or not isinstance(payload["trainer_state"], dict):
         raise CheckpointError(f"{path}: trainer_state: expected the trainer's state (a policy-only checkpoint "
                               f"cannot be resumed)")
