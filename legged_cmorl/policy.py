@@ -25,7 +25,8 @@ def validate_preference(preference: np.ndarray, num_objectives: int, atol: float
     if w.ndim == 1:
         w = w[None, :]
     if w.ndim != 2 or w.shape[1] != num_objectives:
-        raise ValueError(f"preference: expected length {num_objectives} (one weight per objective), got shape {w.shape}")
+        raise ValueError(f"preference: expected length {num_objectives} (one weight per objective), "
+                         f"got shape {w.shape}")
     if not np.all(np.isfinite(w)) or np.any(w < -atol) or np.any(np.abs(w.sum(axis=1) - 1.0) > atol):
         raise ValueError(f"preference: expected non-negative weights summing to 1 (the simplex), got {w.tolist()}")
     return w

@@ -58,7 +58,8 @@ def primal_reference(h, g, b, m, w, eps=EPS):
     recovery = np.any(m > 0)
     if not recovery:
         for i in range(g.shape[0]):
-            cons.append({"type": "ineq", "fun": lambda z, i=i: g[i] @ z - w[i] * e[i] / root, "jac": lambda z, i=i: g[i]})
+            cons.append({"type": "ineq", "fun": lambda z, i=i: g[i] @ z - w[i] * e[i] / root,
+                         "jac": lambda z, i=i: g[i]})
     for k in range(b.shape[0]):
         cons.append({"type": "ineq", "fun": lambda z, k=k: -m[k] / root - b[k] @ z, "jac": lambda z, k=k: -b[k]})
     res = minimize(
@@ -268,7 +269,8 @@ def test_recovery_infeasible_uses_min_norm_step_that_decreases_violated_costs():
     pts = ts[:, None] * unit[0] + (1 - ts[:, None]) * unit[1]
     best = pts[np.argmin(np.einsum("td,de,te->t", pts, hinv, pts))]
     direction = -hinv @ best
-    cos = res.step.numpy() @ h @ direction / np.sqrt((res.step.numpy() @ h @ res.step.numpy()) * (direction @ h @ direction))
+    step = res.step.numpy()
+    cos = step @ h @ direction / np.sqrt((step @ h @ step) * (direction @ h @ direction))
     assert cos > 1 - 1e-6
 
 

@@ -203,7 +203,8 @@ def app(tmp_path_factory):
         "task": "quadruped", "objective_names": ["velocity_tracking", "energy_efficiency"],
         "constraint_names": ["foot_contact", "balance", "height"], "thresholds": [0.4, 0.025, 0.025],
         "objective_bounds": {"min": [0, 0], "max": [1, 1]}, "points": points, "metrics": {"hypervolume": 0.42}}))
-    app = ExplorerApp(load_runs([str(run_dir)]), AppConfig(port=0, lanes=1, render_hz=5.0, scene_hz=10.0, plot_hz=2.0)).start()
+    config = AppConfig(port=0, lanes=1, render_hz=5.0, scene_hz=10.0, plot_hz=2.0)
+    app = ExplorerApp(load_runs([str(run_dir)]), config).start()
     yield app
     app.stop()
 

@@ -41,7 +41,8 @@ def test_ship_writes_a_small_policy_only_folder_that_loads_and_whose_check_rerun
                      "eval/front.json", "eval/front.png"]
     shipped = load_checkpoint(folder)
     assert "trainer_state" not in shipped
-    assert (folder / "checkpoints" / "latest.pt").stat().st_size < 0.5 * (run / "checkpoints" / "latest.pt").stat().st_size
+    shipped, trained = folder / "checkpoints" / "latest.pt", run / "checkpoints" / "latest.pt"
+    assert shipped.stat().st_size < 0.5 * trained.stat().st_size
     original, copy = load_policy(run), load_policy(folder)
     for key, value in original.actor.state_dict().items():
         assert torch.equal(value, copy.actor.state_dict()[key])

@@ -176,7 +176,8 @@ class ExplorerApp:
 
         with gui.add_folder("Live"):
             self.gui_constraints = gui.add_html(self._constraint_html())
-            self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(), title="Objectives per step (robot being edited)",
+            self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(),
+                                              title="Objectives per step (robot being edited)",
                                               aspect=2.0)
             self.gui_contact_plot = gui.add_uplot(*self._contact_plot_data(), title="Foot contact vs gait "
                                                   "reference (dashed)", aspect=2.0)

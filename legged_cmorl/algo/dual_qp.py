@@ -94,7 +94,8 @@ def _piqp_solve(
     )
     status = solver.solve()
     elapsed = time.perf_counter() - start
-    return np.array(solver.result.x, dtype=np.float64), str(status).split(".")[-1], elapsed, int(solver.result.info.iter)
+    status_name = str(status).split(".")[-1]
+    return np.array(solver.result.x, dtype=np.float64), status_name, elapsed, int(solver.result.info.iter)
 
 
 def _psd(matrix: np.ndarray) -> np.ndarray:

@@ -281,7 +281,8 @@ class KLHessianFisher(_BlockFVP):
         return torch.stack(rows)
 
 
-def make_fisher_vp(actor: nn.Module, obs: torch.Tensor, preference: torch.Tensor, method: str = "closed_form") -> _BlockFVP:
+def make_fisher_vp(actor: nn.Module, obs: torch.Tensor, preference: torch.Tensor,
+                   method: str = "closed_form") -> _BlockFVP:
     """The Fisher-vector product of `actor` on (obs, preference) at its current parameters, without damping.
 
     `obs` are raw observations (the actor normalises them itself); `preference` is [N] or [B, N]. The returned

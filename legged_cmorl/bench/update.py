@@ -135,7 +135,8 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=2))
     else:
         c, p = result["comoga_s"], result["ppo_s"]
-        print(f"{args.task}: batch {result['batch']}, {args.threads} torch thread(s), load {result['load_average_1min']:.1f}")
+        print(f"{args.task}: batch {result['batch']}, {args.threads} torch thread(s), "
+              f"load {result['load_average_1min']:.1f}")
         print("  CoMOGA  " + "  ".join(f"{k} {c[k]:.3f}s" for k in (*PARTS, "iteration")))
         print(f"  PPO     rollout {p['rollout']:.3f}s  update {p['update']:.3f}s  iteration {p['iteration']:.3f}s")
         print(f"  ratio {result['ratio_iteration_comoga_over_ppo']:.2f}x (target <= 1.5), "

@@ -117,7 +117,8 @@ def torchscript_bytes(policy: DeployablePolicy, extra_files: dict[str, str] | No
     or libtorch's `torch::jit::load(path, device, extra_files)`, so the .pt is self-describing like the ONNX file.
     """
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # torch 2.13 marks TorchScript deprecated; libtorch still loads it
+        # torch 2.13 marks TorchScript deprecated; libtorch still loads it
+        warnings.simplefilter("ignore", DeprecationWarning)
         scripted = torch.jit.script(policy)
         buffer = io.BytesIO()
         torch.jit.save(scripted, buffer, _extra_files=extra_files or {})
