@@ -110,16 +110,22 @@ def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, step
         return {"status": "failed", "returncode": proc.returncode, "process_wall_s": wall,
                 "error": lines[-1] if lines else f"exit status {proc.returncode}",
                 "command": "legged-cmorl " + " ".join(argv)}
-    wall_train = wall
-    try:  # the trainer's own per-iteration times exclude the subprocess's imports and env construction
-        from legged_cmorl.baselines.curves import load_curve
+    # the trainer's own per-iteration times exclude the subprocess's imports and env construction
+    wall_train = training_wall_time(run_dir)
+    return {"status": "ok", "process_wall_s": wall, "wall_time_s": wall if np.isnan(wall_train) else wall_train}
 
+
+def training_wall_time(run_dir: Path) -> float:
+    """Sum of a run's logged `time/iteration` (metrics.jsonl); NaN when it is missing, unreadable or not finite."""
+    from legged_cmorl.baselines.curves import load_curve
+
+    try:
         times = load_curve(run_dir).get("time/iteration")
-        if times is not None and len(times) and np.all(np.isfinite(times)):
-            wall_train = float(np.sum(times))
     except (OSError, ValueError):
-        pass
-    return {"status": "ok", "process_wall_s": wall, "wall_time_s": wall_train}
+        return float("nan")
+    if times is None or not len(times) or not np.all(np.isfinite(times)):
+        return float("nan")
+    return float(np.sum(times))
 
 
 def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
@@ -159,9 +165,7 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
         return None  # trained with settings other than the defaults this benchmark trains with
     if len(rows) != iterations or rows[-1].get("iteration") != iterations:
         return None
-    times = [r.get("time/iteration") for r in rows]
-    wall = float(np.sum(times)) if all(isinstance(t, (int, float)) for t in times) else float("nan")
-    return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": wall}
+    return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": training_wall_time(run_dir)}
 
 
 # ------------------------------------------------------------------------------------------------------ evaluation
