@@ -120,6 +120,7 @@ def aggregate(
     *,
     cg_rtol: float = 1e-10,
     extend_to_boundary: bool = False,
+    protect_unpreferred: bool = True,
 ) -> AggregateResult:
     """The CoMOGA step for one preference.
 
@@ -134,6 +135,9 @@ def aggregate(
     (measured on the quadruped: KL 0.001-0.004 of a 0.01 region) and learning crawls; the authors' answer to the
     reviewers says as much ("it is more meaningful to focus on the direction"). Off by default: then the step is
     exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
+
+    protect_unpreferred: keep the rows g_i^T x >= 0 of objectives with w_i = 0 (the paper's rule, default); False
+    leaves them out (`dual_qp.plan_step`), an experiment, not the paper's algorithm.
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     n_obj, n_con = g.shape[0], b.shape[0]
@@ -141,7 +145,7 @@ def aggregate(
     cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
-    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl)
+    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, protect_unpreferred)
     return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
                        margins=margins if extend_to_boundary else None)
 

@@ -46,14 +46,16 @@ ALGOS = ("comoga", "ls", "lag", "cagrad-lag")  # step rules this updater drives 
 LAGRANGIAN_ALGOS = ("lag", "cagrad-lag")
 
 
-def step_rule(algo: str, multipliers: torch.Tensor | None = None, extend_to_boundary: bool = False) -> AggregateFn:
+def step_rule(algo: str, multipliers: torch.Tensor | None = None, extend_to_boundary: bool = False,
+              protect_unpreferred: bool = True) -> AggregateFn:
     """The per-preference step: CoMOGA's `aggregate`, or a baseline rule of `legged_cmorl.algo.aggregators` (same
     inputs; the Lagrangian ones also take the current multipliers). `extend_to_boundary` is the same step-length
     rule for every QP-based method (CAGrad's step is on the boundary by construction)."""
     if algo == "comoga":
         from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
 
-        return functools.partial(aggregate, extend_to_boundary=extend_to_boundary)
+        return functools.partial(aggregate, extend_to_boundary=extend_to_boundary,
+                                 protect_unpreferred=protect_unpreferred)
     from legged_cmorl.algo import aggregators
 
     if algo == "ls":
@@ -403,7 +405,8 @@ class ComogaUpdater:
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
         c = self.config
-        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone(), c.extend_to_boundary)
+        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone(), c.extend_to_boundary,
+                                                   c.protect_unpreferred)
         result = UpdateResult()
         tm = result.timings
         t0 = time.perf_counter()

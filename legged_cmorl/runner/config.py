@@ -67,6 +67,9 @@ class ComogaConfig:
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
     # (legged_cmorl.algo.comoga.aggregate); the bare minimum-norm step measured 0.001-0.004 KL and did not walk
     extend_to_boundary: bool = True
+    # CoMOGA only: keep the rows g_i^T dtheta >= 0 of objectives with w_i = 0 (the paper's rule: no step hurts any
+    # objective). False leaves them out, so a one-hot w takes linear scalarisation's step: an experiment
+    protect_unpreferred: bool = True
     # a group step whose true mean KL from pi_old exceeds ratio * max_kl is halved, at most this many times
     # (TRPO's check; the quadratic region alone let true KLs reach 0.2-0.4 at max_kl 0.03)
     kl_backtrack_ratio: float = 1.5
