@@ -186,7 +186,6 @@ class ComogaUpdater:
         self.algo = algo
         # Lagrange multipliers of the Lagrangian baselines: projected dual ascent on the per-step cost excess
         self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init))
-        self.num_objectives = num_objectives
         self.value_scale = ValueScale(num_objectives + len(self.thresholds))
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
         self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
@@ -208,7 +207,7 @@ class ComogaUpdater:
     def advantages(self, rollout: Rollout) -> dict[str, torch.Tensor]:
         """GAE per objective head and per constraint head (time-outs bootstrapped from the final observation)."""
         c = self.config
-        n = self.num_objectives
+        n = self.actor.num_objectives
         if not self.value_scale.initialised:
             self.value_scale.initialise(torch.cat([rollout.objectives, rollout.costs], dim=-1), c.gamma)
         values, next_values = bootstrap_values(self.value_scale.value(self.critic), self.actor.normalize, rollout)
@@ -326,7 +325,7 @@ class ComogaUpdater:
                 losses.append(float(loss.detach()))
         with torch.no_grad():
             ev = 1 - (self.critic(obs_n, w) - target).var(0) / target.var(0).clamp_min(1e-8)
-        n = self.num_objectives
+        n = self.actor.num_objectives
         out = {"critic_loss": float(np.mean(losses)) if losses else float("nan")}
         for i, value in enumerate(ev[:n].tolist()):
             out[f"critic_explained_variance/{i}"] = value

@@ -201,7 +201,9 @@ def plan_step(
     used = norms > 0
     if recovery:
         used &= ~is_obj
-    unpreferred = is_obj & (np.concatenate([w, np.zeros(k - n_obj)]) == 0) & (not protect_unpreferred)
+    unpreferred = np.zeros(k, dtype=bool)  # zero-weight objective rows left out on purpose (not "dropped")
+    if not protect_unpreferred:
+        unpreferred[:n_obj] = w == 0
     used &= ~unpreferred
     dropped = [j for j in range(k) if not used[j] and not (recovery and is_obj[j]) and not unpreferred[j]]
     infeasible = any(j >= n_obj and margins[j - n_obj] > 0 for j in dropped)  # violated cost, zero gradient
