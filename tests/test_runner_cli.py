@@ -117,6 +117,17 @@ def test_bench_update_reports_the_split_and_the_ppo_baseline(capsys):
     assert abs(out["ratio_iteration_comoga_over_ppo"] - ratio) < 1e-9
     assert out["batch"] == 64 and out["qp_fraction_of_iteration"] < 1
     assert out["overrides"] == []
+    # the PPO timed is the ppo-lag baseline's rsl_rl configuration (same networks and initial std as CoMOGA)
+    from legged_cmorl.algo.modules import NetworkConfig
+    from legged_cmorl.baselines.config import PpoLagConfig, rsl_rl_train_cfg
+
+    baseline = PpoLagConfig()
+    baseline.run.num_envs, baseline.run.steps_per_env = 16, 4
+    expected = rsl_rl_train_cfg(baseline)
+    timed = out["ppo_train_cfg"]
+    assert {k: timed[k] for k in expected if k != "save_interval"} == {k: v for k, v in expected.items()
+                                                                        if k != "save_interval"}
+    assert timed["actor"]["distribution_cfg"]["init_std"] == NetworkConfig().init_std
 
 
 def test_bench_update_takes_config_overrides_and_names_a_bad_key(capsys):
@@ -124,5 +135,7 @@ def test_bench_update_takes_config_overrides_and_names_a_bad_key(capsys):
     assert main([*args, "--set", "comoga.num_groups=2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["num_groups"] == 2 and out["overrides"] == ["comoga.num_groups=2"]
+    assert main([*args, "--set", "network.init_std=0.3", "--json"]) == 0  # networks stay the same on both sides
+    assert json.loads(capsys.readouterr().out)["ppo_train_cfg"]["actor"]["distribution_cfg"]["init_std"] == 0.3
     assert main([*args, "--set", "comoga.nope=1"]) == 2
     assert "comoga.nope" in capsys.readouterr().err

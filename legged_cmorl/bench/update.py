@@ -1,15 +1,20 @@
 """`legged-cmorl bench update`: one CoMOGA iteration split into its parts, against stock rsl_rl PPO on the same env.
 
-Both algorithms run in this process on the same task, batch (num_envs x steps_per_env) and [128, 128] ELU networks,
-with the same torch thread count. Iterations are interleaved (CoMOGA, PPO, CoMOGA, ...) so a load change on a shared
-machine hits both alike; medians are reported. PPO is rsl_rl's `OnPolicyRunner.learn` untouched, on the env's rsl_rl
+Both algorithms run in this process on the same task, batch (num_envs x steps_per_env) and networks (the config's
+`network` section: [128, 128] ELU, initial std 0.5), with the same torch thread count. Iterations are interleaved
+(CoMOGA, PPO, CoMOGA, ...) so a load change on a shared machine hits both alike; medians are reported. PPO is
+rsl_rl's `OnPolicyRunner.learn` untouched, configured exactly as the `ppo-lag` baseline trains it
+(`legged_cmorl.baselines.config.rsl_rl_train_cfg`, recorded in the JSON as `ppo_train_cfg`), on the env's rsl_rl
 adapter (`legged_cmorl.envs.rsl_rl_env.RslRlVecEnv`, scalarised reward); its collection and learning times are the
-ones the runner itself measures. Targets (docs/training.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
+ones the runner itself measures. The rollout's cost depends on how the robots move (contacts, falls and resets), so
+the two policies must start from the same action noise: PPO with rsl_rl's default std 1.0 collected about 9 % faster
+than CoMOGA at 0.5 on the same env, and the ratio then compared exploration settings as much as algorithms. Targets (docs/training.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -32,30 +37,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the trainer's default is 1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="a CoMOGA config override (as `legged-cmorl train --set`), repeatable; PPO is unchanged")
+                        help="a CoMOGA config override (as `legged-cmorl train --set`), repeatable; PPO takes only the "
+                             "network.* ones (both keep the same networks)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _ppo_runner(env: Any, steps: int, hidden: list[int]):
+def _ppo_runner(env: Any, steps: int, network: Any):
+    """Stock rsl_rl PPO exactly as the `ppo-lag` baseline configures it (`rsl_rl_train_cfg`: same networks, initial
+    std and PPO settings), on this batch; only logging and checkpointing are switched off."""
     from rsl_rl.runners import OnPolicyRunner
 
+    from legged_cmorl.baselines.config import PpoLagConfig, rsl_rl_train_cfg
     from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
 
-    cfg = {"num_steps_per_env": steps, "save_interval": 10**9,
-           "obs_groups": {"actor": ["policy"], "critic": ["policy"]}, "multi_gpu": None, "logger": "tensorboard",
-           "experiment_name": "bench", "run_name": "", "check_for_nan": True,
-           "algorithm": {"class_name": "PPO", "learning_rate": 1e-3, "entropy_coef": 0.005, "num_learning_epochs": 5,
-                         "num_mini_batches": 4, "desired_kl": 0.01, "schedule": "adaptive"},
-           "actor": {"class_name": "MLPModel", "hidden_dims": hidden, "activation": "elu", "obs_normalization": True,
-                     "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
-           "critic": {"class_name": "MLPModel", "hidden_dims": hidden, "activation": "elu",
-                      "obs_normalization": True}}
+    baseline = PpoLagConfig(network=network)
+    baseline.run.num_envs, baseline.run.steps_per_env = env.num_envs, steps
+    cfg = {**rsl_rl_train_cfg(baseline), "save_interval": 10**9, "multi_gpu": None, "experiment_name": "bench",
+           "run_name": "", "check_for_nan": True}
     vec = RslRlVecEnv(env)
     import contextlib
     import io
 
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints its models
-        runner = OnPolicyRunner(vec, cfg, log_dir=None, device="cpu")
+        runner = OnPolicyRunner(vec, copy.deepcopy(cfg), log_dir=None, device="cpu")
     times: list[tuple[float, float]] = []
     original = runner.logger.log
 
@@ -65,7 +69,7 @@ def _ppo_runner(env: Any, steps: int, hidden: list[int]):
             original(*args, **kwargs)
 
     runner.logger.log = record
-    return runner, times
+    return runner, times, cfg
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
@@ -81,8 +85,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                                              # time the universal phase: warm-up iterations skip distillation
                                              "comoga.warmup_iterations=0", *args.overrides])
     trainer = Trainer(config, make(args.task, num_envs=args.num_envs, seed=args.seed))
-    runner, ppo_times = _ppo_runner(make(args.task, num_envs=args.num_envs, seed=args.seed + 1), args.steps,
-                                    list(config.network.actor_hidden))
+    runner, ppo_times, ppo_cfg = _ppo_runner(make(args.task, num_envs=args.num_envs, seed=args.seed + 1), args.steps,
+                                    config.network)
     comoga_rows: list[dict[str, float]] = []
     ppo_iter: list[float] = []
     for i in range(args.warmup + args.iterations):
@@ -109,7 +113,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "benchmark": "update", "task": args.task, "num_envs": args.num_envs, "steps_per_env": args.steps,
         "batch": batch, "iterations": args.iterations, "torch_threads": args.threads,
         "num_groups": config.comoga.num_groups, "fisher_fraction": config.comoga.fisher_fraction,
-        "cg_iters": config.comoga.cg_iters, "overrides": list(args.overrides),
+        "cg_iters": config.comoga.cg_iters, "overrides": list(args.overrides), "ppo_train_cfg": ppo_cfg,
         "machine": f"{platform.machine()} {os.cpu_count()} cpu",
         "load_average_1min": os.getloadavg()[0],
         "comoga_s": comoga, "ppo_s": ppo,
