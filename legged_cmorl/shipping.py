@@ -30,8 +30,9 @@ from legged_cmorl.io import atomic_write_text
 from legged_cmorl.policy import SHIPPED_POLICIES_DIR
 from legged_cmorl.runner.config import changed_settings
 
-# The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed commands, 6 s each.
-CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0}
+# The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed walking commands and the stand
+# command at the task's share (stand_share None), 6 s each.
+CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0, "stand_share": None}
 EVAL_FILES = ("front.json", "front.png", "constraints.png")
 
 
@@ -44,7 +45,7 @@ def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
     s = CHECK_SETTINGS
     subject = subject_from_run(run_dir)
     report = evaluate(subject, grid=s["grid"], config=RolloutConfig(episodes=s["episodes"], horizon_s=s["horizon_s"],
-                                                                    seed=s["seed"]))
+                                                                    seed=s["seed"], stand_share=s["stand_share"]))
     points = [{"preference": p["preference"], "objectives": p["objectives"], "costs": p["costs"],
                "satisfied": [m >= 0 for m in p["margins"]], "fall_rate": p["fall_rate"]}
               for p in report["points"]]

@@ -29,6 +29,9 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     for run in method["runs"]:
         front = json.loads((Path(run["run_dir"]) / "eval" / "front.json").read_text())
         assert run["worst_violation"] == pytest.approx(worst_violation(front))
+        walking = np.array([p["walking_costs"] for p in front["points"]]) - np.array(front["thresholds"])
+        assert run["walking_worst_violation"] == pytest.approx(max(0.0, float(walking.max())))
+        assert front["settings"]["stand_share"] == pytest.approx(0.1)  # the task's share of stand commands
         assert run["hypervolume"] == front["metrics"]["hypervolume"]
     assert doc["ratios_vs_baseline"]["ppo-lag"]["wall_time_s"] == pytest.approx(1.0)
     table = (out / "learn.md").read_text()

@@ -216,3 +216,42 @@ def test_a_stock_rsl_rl_baseline_checkpoint_is_scored_by_the_same_code(tmp_path:
     assert report["subject"]["algo"] == "ppo-lag" and len(report["points"]) == 2
     with pytest.raises(CheckpointError, match="rsl_rl"):
         subject_from_rsl_rl(tmp_path / "missing.pt", PPO_CFG, task="quadruped")
+
+
+def test_sampled_commands_get_a_stand_episode_at_the_tasks_share(run_dir: Path) -> None:
+    """The default command set mirrors the task's commands: E walking ones plus (0, 0, 0) at `stand_fraction`. Its
+    numbers must equal an independent combination of a walking-only and a stand-only evaluation."""
+    subject = subject_from_run(run_dir)
+    env = make("quadruped", num_envs=1)
+    share = env.stand_fraction
+    assert 0 < share < 1
+    base = dict(horizon_s=0.5, seed=1)
+    mixed = evaluate(subject, grid=3, config=RolloutConfig(episodes=2, **base))
+    walking = evaluate(subject, grid=3, config=RolloutConfig(episodes=2, stand_share=0.0, **base))
+    standing = evaluate(subject, grid=3, config=RolloutConfig(episodes=1, commands=np.zeros((1, 3)), **base))
+    settings = mixed["settings"]
+    assert settings["episodes"] == 2 and settings["stand_share"] == pytest.approx(share)
+    np.testing.assert_allclose(settings["episode_weights"], [(1 - share) / 2, (1 - share) / 2, share])
+    np.testing.assert_allclose(settings["commands"][:2], walking["settings"]["commands"])
+    assert settings["commands"][2] == [0.0, 0.0, 0.0] and walking["settings"]["stand_share"] == 0.0
+    for m, w, s in zip(mixed["points"], walking["points"], standing["points"]):
+        for key in ("objectives", "costs", "discounted_costs"):
+            np.testing.assert_allclose(m[key], (1 - share) * np.array(w[key]) + share * np.array(s[key]),
+                                       rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(m["walking_costs"], w["costs"], rtol=1e-5, atol=1e-6)
+        assert m["feasible"] == bool(np.all(np.array(m["costs"]) <= mixed["thresholds"]))
+        assert m["walking_feasible"] == w["feasible"]
+    # a stand command given explicitly is one equally weighted episode, and is not counted as walking
+    assert standing["settings"]["stand_share"] == 1.0 and standing["points"][0]["walking_feasible"] is True
+
+
+def test_stand_share_is_checked_and_reachable_from_the_cli(run_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="stand_share"):
+        RolloutConfig(stand_share=1.0).validate()
+    with pytest.raises(ValueError, match="stand_share: explicit commands"):
+        RolloutConfig(episodes=1, commands=np.zeros((1, 3)), stand_share=0.1).validate()
+    assert cli_main(["eval", str(run_dir), *FAST, "--episodes", "1", "--stand-share", "0.25",
+                     "--out", str(tmp_path)]) == 0
+    settings = json.loads((tmp_path / "front.json").read_text())["settings"]
+    assert settings["stand_share"] == 0.25 and settings["episode_weights"] == [0.75, 0.25]
+    assert cli_main(["eval", str(run_dir), *FAST, "--stand-share", "-0.5", "--out", str(tmp_path)]) == 2

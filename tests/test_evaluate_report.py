@@ -16,7 +16,8 @@ from legged_cmorl.evaluate.rollout import GridRollout
 THRESHOLDS = np.array([0.4, 0.025, 0.025])
 
 
-def hand_made_rollout(num_objectives: int = 2) -> GridRollout:
+def hand_made_rollout(num_objectives: int = 2, weights: tuple[float, float] = (0.5, 0.5),
+                      walking: tuple[bool, bool] = (True, True)) -> GridRollout:
     w = preference_grid(num_objectives, 4 if num_objectives == 2 else 3)
     p, e = len(w), 2
     # Objective j grows with w_j (a sensible trade-off), episode 1 a bit worse than episode 0.
@@ -25,7 +26,8 @@ def hand_made_rollout(num_objectives: int = 2) -> GridRollout:
     costs[1, :, 0] = 0.5  # point 1 breaks foot_contact
     costs[-1, 1, 1] = 0.04  # last point: balance mean (0.01 + 0.04) / 2 = 0.025, exactly on the threshold
     return GridRollout(
-        preferences=w, commands=np.zeros((e, 3), np.float32), horizon_steps=100, control_dt=0.02, gamma=0.99,
+        preferences=w, commands=np.zeros((e, 3), np.float32), episode_weights=np.array(weights),
+        walking=np.array(walking), horizon_steps=100, control_dt=0.02, gamma=0.99,
         objectives=objectives, costs=costs, discounted_objectives=objectives * 50, discounted_costs=costs * 50,
         fell=np.zeros((p, e), bool), steps_alive=np.full((p, e), 100), invalid_actions=np.zeros((p, e), bool),
         physics_resets=np.zeros((p, e), bool), env_overrides={"randomize": False},
@@ -58,6 +60,24 @@ def test_flags_margins_and_metrics_by_hand() -> None:
     assert report["metrics"]["sparsity"] == pytest.approx(0.2)
     assert report["metrics"]["front_size"] == 3 and report["metrics"]["feasible_fraction"] == 0.75
     assert report["metrics"]["expected_utility"] >= report["metrics"]["own_utility"]
+
+
+def test_episode_weights_and_walking_costs_by_hand() -> None:
+    """Episode 1 as the stand episode at weight 0.1: every mean is 0.9 x episode 0 + 0.1 x episode 1, and the
+    walking costs are episode 0's alone."""
+    rollout = hand_made_rollout(weights=(0.9, 0.1), walking=(True, False))
+    report = report_of(rollout)
+    for p, point in enumerate(report["points"]):
+        for key, values in (("objectives", rollout.objectives), ("costs", rollout.costs),
+                            ("discounted_costs", rollout.discounted_costs)):
+            np.testing.assert_allclose(point[key], 0.9 * values[p, 0] + 0.1 * values[p, 1])
+        np.testing.assert_allclose(point["walking_costs"], rollout.costs[p, 0])
+        spread = np.sqrt(0.9 * 0.1) * np.abs(rollout.objectives[p, 0] - rollout.objectives[p, 1])  # 2-point std
+        np.testing.assert_allclose(point["objectives_std"], spread)
+    # the last point's balance: 0.9 * 0.01 + 0.1 * 0.04 = 0.013 holds; on the walking command alone 0.01 holds too
+    assert report["points"][3]["feasible"] and report["points"][3]["walking_feasible"]
+    assert not report["points"][1]["walking_feasible"] and report["metrics"]["walking_feasible_fraction"] == 0.75
+    assert report["settings"]["stand_share"] == pytest.approx(0.1) and report["settings"]["episodes"] == 1
 
 
 def test_every_point_flag_is_consistent_with_its_numbers() -> None:

@@ -34,8 +34,8 @@ from legged_cmorl.io import atomic_write_text
 
 ALGOS = ("comoga", "ls", "lag", "cagrad-lag", "ppo-lag")
 BASELINE = "ppo-lag"
-METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "feasible_fraction",
-           "fall_rate", "wall_time_s")
+METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "walking_worst_violation",
+           "feasible_fraction", "fall_rate", "wall_time_s")
 
 
 def _algos(text: str) -> list[str]:
@@ -176,10 +176,11 @@ def _subject(run_dir: Path):
     return subject_from_baseline_run(run_dir) if is_baseline_run(run_dir) else subject_from_run(run_dir)
 
 
-def worst_violation(report: dict[str, Any]) -> float:
-    """max over grid points and constraints of (cost - threshold), per step, floored at 0."""
+def worst_violation(report: dict[str, Any], key: str = "costs") -> float:
+    """max over grid points and constraints of (cost - threshold), per step, floored at 0. `key="walking_costs"`:
+    on the walking commands alone (reports written before the stand episode existed have only `costs`)."""
     d = np.asarray(report["thresholds"], dtype=np.float64)
-    costs = np.asarray([p["costs"] for p in report["points"]], dtype=np.float64).reshape(-1, d.shape[0])
+    costs = np.asarray([p.get(key, p["costs"]) for p in report["points"]], dtype=np.float64).reshape(-1, d.shape[0])
     return float(max(0.0, np.max(costs - d[None]))) if costs.size else 0.0
 
 
@@ -197,7 +198,9 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
     m = report["metrics"]
     return {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
             "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
-            "worst_violation": worst_violation(report), "feasible_fraction": m.get("feasible_fraction"),
+            "worst_violation": worst_violation(report),
+            "walking_worst_violation": worst_violation(report, "walking_costs"),
+            "feasible_fraction": m.get("feasible_fraction"),
             "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
             "eval_wall_s": time.perf_counter() - start, "report": report}
 
@@ -247,8 +250,9 @@ def markdown_table(doc: dict[str, Any]) -> str:
     lines = [f"# bench learn: {doc['task']}, {doc['env_steps_per_run']} env steps per run "
              f"({doc['iterations']} iterations of {doc['num_envs']} envs x {doc['steps_per_env']} steps), "
              f"seeds {doc['seeds']}", "",
-             "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | feasible | train wall time (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | walking only ↓ | feasible | "
+             "train wall time (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in doc["methods"].items():
         mean, std = m["mean"], m["std"]
         status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
@@ -258,12 +262,14 @@ def markdown_table(doc: dict[str, Any]) -> str:
                      f"{_cell(mean['sparsity'], std['sparsity'], 4)} | "
                      f"{_cell(mean['expected_utility'], std['expected_utility'])} | "
                      f"{_cell(mean['worst_violation'], std['worst_violation'])} | "
+                     f"{_cell(mean['walking_worst_violation'], std['walking_worst_violation'])} | "
                      f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
                      f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
     e = doc["eval"]
-    lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} episodes per preference, {e['horizon_s']} s horizon; "
-              f"mean ± sample std over the seeds that finished. Worst violation: max over grid points and "
-              f"constraints of cost - threshold per step (0: all feasible)."]
+    lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} walking episodes per preference and a stand episode "
+              f"at the task's share of stand commands, {e['horizon_s']} s horizon; mean ± sample std over the seeds "
+              f"that finished. Worst violation: max over grid points and constraints of cost - threshold per step "
+              f"(0: all feasible); walking only: the same on the walking commands alone."]
     return "\n".join(lines) + "\n"
 
 

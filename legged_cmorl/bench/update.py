@@ -2,13 +2,14 @@
 
 Both algorithms run in this process on the same task, batch (num_envs x steps_per_env) and networks (the config's
 `network` section: [128, 128] ELU, initial std 0.5), with the same torch thread count. Iterations are interleaved
-(CoMOGA, PPO, CoMOGA, ...) so a load change on a shared machine hits both alike; medians are reported. PPO is
-rsl_rl's `OnPolicyRunner.learn` untouched, configured exactly as the `ppo-lag` baseline trains it
+(CoMOGA, PPO, CoMOGA, ...) so a load change on a shared machine hits both alike; medians are reported. PPO is rsl_rl's
+`OnPolicyRunner.learn` untouched, configured exactly as the `ppo-lag` baseline trains it
 (`legged_cmorl.baselines.config.rsl_rl_train_cfg`, recorded in the JSON as `ppo_train_cfg`), on the env's rsl_rl
 adapter (`legged_cmorl.envs.rsl_rl_env.RslRlVecEnv`, scalarised reward); its collection and learning times are the
 ones the runner itself measures. The rollout's cost depends on how the robots move (contacts, falls and resets), so
 the two policies must start from the same action noise: PPO with rsl_rl's default std 1.0 collected about 9 % faster
-than CoMOGA at 0.5 on the same env, and the ratio then compared exploration settings as much as algorithms. Targets (docs/training.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
+than CoMOGA at 0.5 on the same env, and the ratio then compared exploration settings as much as algorithms. Targets
+(docs/training.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
 """
 
 from __future__ import annotations

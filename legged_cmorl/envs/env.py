@@ -128,6 +128,11 @@ class LocomotionEnv:
         return self._commands.astype(np.float32)
 
     @property
+    def stand_fraction(self) -> float:
+        """Share of sampled commands that are stand commands (0, 0, 0): the robot's, unless the config overrides it."""
+        return float(self._stand_fraction)
+
+    @property
     def gait_phase(self) -> np.ndarray:
         return terms.gait_phase(self.episode_step * self.control_dt, self.robot.gait.period_s)
 

@@ -1,4 +1,4 @@
-"""`legged-cmorl eval RUN_DIR [--grid K] [--episodes E] [--json]`: score a run on a preference grid.
+"""`legged-cmorl eval RUN_DIR [--grid K] [--episodes E] [--stand-share S] [--json]`: score a run on a preference grid.
 
 Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and prints a table (or, with --json, the document).
 """
@@ -42,13 +42,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="preference points per simplex edge (2 objectives: K points; 3: K(K+1)/2); "
                              "default 11 for 2 objectives, 6 for 3")
     parser.add_argument("--episodes", type=_int_at_least(1, "episodes per preference"), default=4,
-                        help="episodes per preference, one fixed command each (default 4)")
+                        help="walking episodes per preference, one fixed command each (default 4); a stand episode "
+                             "is added at --stand-share")
     parser.add_argument("--horizon", type=float, default=10.0, help="seconds per episode (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the env batch and the command set")
     parser.add_argument("--gamma", type=float, default=None,
                         help="discount of the reported discounted returns (default: the run's, else 0.99)")
     parser.add_argument("--command", type=_command, action="append", default=None, metavar="VX,VY,YAW",
                         help="evaluate this command (repeat once per episode) instead of sampled ones")
+    parser.add_argument("--stand-share", type=float, default=None, metavar="S",
+                        help="weight of the stand-command episode added to the sampled commands (default: the "
+                             "task's share of stand commands, 0.1; 0: walking commands only)")
     parser.add_argument("--max-envs", type=_int_at_least(1, "envs per batch"), default=1024,
                         help="envs per batch; bigger grids run in chunks (default 1024)")
     parser.add_argument("--domain-randomization", action="store_true",
@@ -81,6 +85,7 @@ def main(args: argparse.Namespace) -> int:
         config = RolloutConfig(
             episodes=episodes, horizon_s=args.horizon, seed=args.seed, gamma=gamma, max_envs=args.max_envs,
             env_overrides=domain_randomization_overrides(args.domain_randomization), commands=commands,
+            stand_share=args.stand_share,
         )
         report = evaluate(subject, grid=args.grid, config=config)
         out_dir = args.out if args.out is not None else subject.run_dir / "eval"

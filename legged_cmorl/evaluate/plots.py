@@ -80,12 +80,16 @@ def plot_front(report: dict[str, Any], path: str | os.PathLike) -> None:
 
 
 def plot_constraints(report: dict[str, Any], path: str | os.PathLike) -> None:
-    """One panel per constraint: mean per-step cost (+- std over episodes) against its threshold, across the grid.
-    x is w[0] for two objectives, the grid index otherwise."""
+    """One panel per constraint: mean per-step cost (+- std over episodes) against its threshold, across the grid,
+    and the walking commands' cost alone when the evaluation had a stand episode. x is w[0] for two objectives, the
+    grid index otherwise."""
     w, _, c, c_std, feasible, _ = _arrays(report)
     names, thresholds = report["constraint_names"], report["thresholds"]
     two = w.shape[1] == 2
     x = w[:, 0] if two else np.arange(len(w), dtype=np.float64)
+    stand = report.get("settings", {}).get("stand_share", 0.0)
+    walking = (np.array([p["walking_costs"] for p in report["points"]], dtype=np.float64)
+               if stand and stand < 1 and all("walking_costs" in p for p in report["points"]) else None)
     fig, axes = plt.subplots(len(names), 1, figsize=(7.0, 2.3 * len(names)), sharex=True, squeeze=False)
     for k, ax in enumerate(axes[:, 0]):
         satisfied = c[:, k] <= thresholds[k]
@@ -95,7 +99,11 @@ def plot_constraints(report: dict[str, Any], path: str | os.PathLike) -> None:
         ax.scatter(x[~feasible & satisfied], c[~feasible & satisfied, k], s=70, facecolors="none",
                    edgecolors="tab:orange", label="point infeasible elsewhere", zorder=2)
         ax.axhline(thresholds[k], color="black", ls="--", lw=1.0, label=f"threshold {thresholds[k]:.3g}")
-        top = max(thresholds[k], float(np.max(c[:, k] + c_std[:, k]))) * 1.15 or 1.0
+        top = max(thresholds[k], float(np.max(c[:, k] + c_std[:, k])))
+        if walking is not None:  # the same costs on the walking commands alone (the stand episode left out)
+            ax.plot(x, walking[:, k], color="tab:blue", lw=0.9, ls=":", marker=".", ms=4, label="walking commands")
+            top = max(top, float(np.max(walking[:, k])))
+        top = top * 1.15 or 1.0
         ax.set_ylim(-0.04 * top, top)  # costs are >= 0: no empty negative half
         ax.set_ylabel(f"{names[k]}\n(cost per step)")
         ax.grid(alpha=0.3)

@@ -1,9 +1,12 @@
 """Turn grid rollouts into the `front.json` document: per-point statistics, the CP front and its metrics.
 
-A point's objectives and costs are means over its episodes of the per-step means, i.e. estimates of the expected
-per-step return, which is what the per-step thresholds bound. Feasibility is judged on those means (the CMDP
-constraint is on an expectation), with the margin threshold - cost kept per constraint so a reader can see by how
-much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in docs/evaluation.md.
+A point's objectives and costs are weighted means over its episodes (`GridRollout.episode_weights`: the walking
+commands and the stand command in the task's proportions) of the per-step means, i.e. estimates of the expected
+per-step return under the task's command distribution, which is what the per-step thresholds bound. The costs on the
+walking commands alone are kept beside them (`walking_costs`, `walking_feasible`). Feasibility is judged on those
+means (the CMDP constraint is on an expectation), with the margin threshold - cost kept per constraint so a reader can
+see by how much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in
+docs/evaluation.md.
 """
 
 from __future__ import annotations
@@ -46,8 +49,22 @@ def build_report(
     subject: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     thresholds = np.asarray(thresholds, dtype=np.float64)
-    objectives = rollout.objectives.mean(axis=1)  # [P, N]
-    costs = rollout.costs.mean(axis=1)  # [P, M]
+    weights = np.asarray(rollout.episode_weights, dtype=np.float64)
+    walking = np.asarray(rollout.walking, dtype=bool)
+    walk_weights = np.where(walking, weights, 0.0) / max(float(weights[walking].sum()), 1e-12)
+
+    def mean(x: np.ndarray, over: np.ndarray = weights) -> np.ndarray:
+        """Weighted mean over the episode axis (axis 1) of a [P, E, ...] array."""
+        return np.tensordot(np.moveaxis(np.asarray(x, dtype=np.float64), 1, -1), over, axes=1)
+
+    def std(x: np.ndarray) -> np.ndarray:
+        centred = np.asarray(x, dtype=np.float64) - mean(x)[:, None]
+        return np.sqrt(mean(centred**2))
+
+    objectives = mean(rollout.objectives)  # [P, N]
+    costs = mean(rollout.costs)  # [P, M]
+    walking_costs = mean(rollout.costs, walk_weights)
+    walking_feasible = np.all(walking_costs <= thresholds, axis=1)
     margins = constraint_margins(costs, thresholds)
     feasible = np.all(margins >= 0.0, axis=1)
     on_front = cp_front_mask(objectives, costs, thresholds)
@@ -66,16 +83,18 @@ def build_report(
             "feasible": bool(feasible[p]),
             "on_front": bool(on_front[p]),
             "margins": _floats(margins[p]),
-            "objectives_std": _floats(rollout.objectives[p].std(axis=0)),
-            "costs_std": _floats(rollout.costs[p].std(axis=0)),
+            "objectives_std": _floats(std(rollout.objectives)[p]),
+            "costs_std": _floats(std(rollout.costs)[p]),
+            "walking_costs": _floats(walking_costs[p]),
+            "walking_feasible": bool(walking_feasible[p]),
             "objectives_normalized": _floats(normalized[p]),
             "utility": float(preferences[p] @ normalized[p]),
-            "discounted_objectives": _floats(rollout.discounted_objectives[p].mean(axis=0)),
-            "discounted_costs": _floats(rollout.discounted_costs[p].mean(axis=0)),
-            "fall_rate": float(rollout.fell[p].mean()),
-            "mean_steps_alive": float(rollout.steps_alive[p].mean()),
-            "invalid_action_rate": float(rollout.invalid_actions[p].mean()),
-            "physics_reset_rate": float(rollout.physics_resets[p].mean()),
+            "discounted_objectives": _floats(mean(rollout.discounted_objectives)[p]),
+            "discounted_costs": _floats(mean(rollout.discounted_costs)[p]),
+            "fall_rate": float(mean(rollout.fell)[p]),
+            "mean_steps_alive": float(mean(rollout.steps_alive)[p]),
+            "invalid_action_rate": float(mean(rollout.invalid_actions)[p]),
+            "physics_reset_rate": float(mean(rollout.physics_resets)[p]),
         })
 
     metrics = {
@@ -85,7 +104,8 @@ def build_report(
         "own_utility": own_utility(preferences, normalized, feasible),
         "front_size": int(on_front.sum()),
         "feasible_fraction": float(feasible.mean()),
-        "fall_rate": float(rollout.fell.mean()),
+        "walking_feasible_fraction": float(walking_feasible.mean()),
+        "fall_rate": float(mean(rollout.fell).mean()),
         "num_points": int(preferences.shape[0]),
     }
     return {
@@ -101,7 +121,9 @@ def build_report(
         "metrics": metrics,
         "settings": {
             "grid": int(grid),
-            "episodes": int(rollout.commands.shape[0]),
+            "episodes": int(walking.sum()),  # walking commands; the stand episode, if any, is `stand_share`
+            "stand_share": float(weights[~walking].sum()),
+            "episode_weights": _floats(weights),
             "horizon_steps": int(horizon),
             "horizon_s": float(horizon * rollout.control_dt),
             "control_dt": float(rollout.control_dt),

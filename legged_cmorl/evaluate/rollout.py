@@ -5,6 +5,14 @@ Layout: one env per (preference p, episode e), row b = p * E + e, chunked by who
 episode starts from the same noise-free state, so the points differ only by the preference. Commands are frozen
 (`resample_commands=False`).
 
+The command set mirrors the task's command distribution, so a point's costs estimate the constraint the task
+defines (and the trainer keeps): `episodes` walking commands drawn from the robot's ranges, plus one stand command
+(0, 0, 0) weighted by the task's share of stand commands (`env.stand_fraction`, 10 % on both robots). Each point
+is then the weighted mean over its episodes (`GridRollout.episode_weights`). Without the stand episode, a policy
+held to d in training on a mix that is 10 % cheap standing could walk at up to d / 0.9 and be judged infeasible
+(measured on the shipped quadruped before this: foot contact 0.40-0.42 at the energy end against 0.4).
+`stand_share=0` gives the walking-only evaluation of earlier versions; explicit `commands` are weighted equally.
+
 Fixed horizon, falls absorbing: every env runs exactly H control steps. Once an episode ends early (a fall, a
 rejected action, a physics blow-up) the robot is counted as down for the rest of the horizon and each remaining
 step scores the objectives' lower bounds and the costs' upper bounds (`legged_cmorl.evaluate.bounds`). Simply
@@ -34,6 +42,8 @@ class RolloutConfig:
     max_envs: int = 1024  # envs per batch; larger grids run in chunks
     env_overrides: dict[str, Any] = field(default_factory=dict)
     commands: np.ndarray | None = None  # [E, 3] (vx, vy, yaw_rate); None: sampled from the robot's ranges
+    # weight of the stand-command episode added to sampled commands; None: the task's `stand_fraction`, 0: none
+    stand_share: float | None = None
 
     def validate(self) -> None:
         if not isinstance(self.episodes, (int, np.integer)) or self.episodes < 1:
@@ -44,6 +54,11 @@ class RolloutConfig:
             raise ValueError(f"gamma: expected a discount in (0, 1], got {self.gamma!r}")
         if not isinstance(self.max_envs, (int, np.integer)) or self.max_envs < 1:
             raise ValueError(f"max_envs: expected an integer >= 1, got {self.max_envs!r}")
+        if self.stand_share is not None and not (np.isfinite(self.stand_share) and 0.0 <= self.stand_share < 1.0):
+            raise ValueError(f"stand_share: expected a share in [0, 1) or None (the task's), got {self.stand_share!r}")
+        if self.commands is not None and self.stand_share:
+            raise ValueError("stand_share: explicit commands are weighted equally; pass the stand command among "
+                             "them instead (or leave stand_share at None / 0)")
 
 
 @dataclass
@@ -52,6 +67,8 @@ class GridRollout:
 
     preferences: np.ndarray  # [P, N]
     commands: np.ndarray  # [E, 3]
+    episode_weights: np.ndarray  # [E], sum 1: episode e's share of every point's mean
+    walking: np.ndarray  # [E] bool: a walking command (False: the stand episode)
     horizon_steps: int
     control_dt: float
     gamma: float
@@ -78,6 +95,21 @@ def evaluation_commands(env: Any, episodes: int, seed: int) -> np.ndarray:
     return (low + (high - low) * rng.uniform(size=(episodes, 3))).astype(np.float32)
 
 
+def command_set(env: Any, config: RolloutConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(commands [E, 3], episode weights [E], walking [E]) of an evaluation; see the module docstring."""
+    if config.commands is not None:
+        commands = _validate_commands(config.commands, config.episodes)
+        weights = np.full(len(commands), 1.0 / len(commands))
+        return commands, weights, ~np.all(commands == 0.0, axis=1)
+    walk = evaluation_commands(env, config.episodes, config.seed)
+    share = float(getattr(env, "stand_fraction", 0.0)) if config.stand_share is None else float(config.stand_share)
+    if share <= 0.0:
+        return walk, np.full(len(walk), 1.0 / len(walk)), np.ones(len(walk), dtype=bool)
+    commands = np.concatenate([walk, np.zeros((1, 3), dtype=np.float32)])
+    weights = np.append(np.full(len(walk), (1.0 - share) / len(walk)), share)
+    return commands, weights, np.append(np.ones(len(walk), dtype=bool), False)
+
+
 def _validate_commands(commands: np.ndarray, episodes: int) -> np.ndarray:
     commands = np.asarray(commands, dtype=np.float32)
     if commands.shape != (episodes, 3) or not np.all(np.isfinite(commands)):
@@ -101,19 +133,21 @@ def rollout_grid(
     """
     config.validate()
     preferences = np.asarray(preferences, dtype=np.float32)
-    num_points, episodes = preferences.shape[0], config.episodes
+    num_points = preferences.shape[0]
     overrides = {**EVAL_OVERRIDES, **config.env_overrides}
+    # the command set (and so the episode count) is known once the task's env exists: a one-env probe
+    probe = make_env(num_envs=1, seed=config.seed, **overrides)
+    commands, weights, walking = command_set(probe, config)
+    del probe
+    episodes = len(commands)
     points_per_chunk = max(1, config.max_envs // episodes)
 
     chunks: list[dict[str, np.ndarray]] = []
-    commands: np.ndarray | None = None
     meta: dict[str, Any] = {}
     for chunk_index, start in enumerate(range(0, num_points, points_per_chunk)):
         chunk_w = preferences[start : start + points_per_chunk]
         env = make_env(num_envs=len(chunk_w) * episodes, seed=config.seed + chunk_index, **overrides)
-        if commands is None:
-            commands = (evaluation_commands(env, episodes, config.seed) if config.commands is None
-                        else _validate_commands(config.commands, episodes))
+        if not meta:
             horizon = min(int(round(config.horizon_s / env.control_dt)), int(env.max_episode_steps))
             if preferences.shape[1] != env.num_objectives:
                 raise ValueError(f"preferences: expected {env.num_objectives} columns (the task's objectives), "
@@ -126,7 +160,8 @@ def rollout_grid(
         return np.concatenate([c[key] for c in chunks], axis=0)
 
     return GridRollout(
-        preferences=preferences.astype(np.float64), commands=commands, horizon_steps=meta["horizon"],
+        preferences=preferences.astype(np.float64), commands=commands, episode_weights=weights, walking=walking,
+        horizon_steps=meta["horizon"],
         control_dt=meta["control_dt"], gamma=config.gamma, objectives=stack("objectives"), costs=stack("costs"),
         discounted_objectives=stack("discounted_objectives"), discounted_costs=stack("discounted_costs"),
         fell=stack("fell"), steps_alive=stack("steps_alive"), invalid_actions=stack("invalid_actions"),
