@@ -206,3 +206,21 @@ def test_aggregate_step_on_real_actor_has_the_predicted_kl():
     assert true_kl == pytest.approx(0.5 * float(x @ fvp(x)), rel=0.03)  # the quadratic model errs at third order
     assert res.cg_residuals.max() < 1e-6
     assert np.all(res.predicted_objective_change >= 0)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_solve_many_refuses_a_non_finite_product(bad):
+    """One bad entry anywhere in the product block is caught (CG would otherwise stop on the NaN curvature and
+    return zeros as if converged)."""
+    a = torch.eye(6) * 2.0
+
+    def fvp(block: torch.Tensor) -> torch.Tensor:
+        out = block @ a
+        out[-1, -1] = bad
+        return out
+
+    fvp.batched = True
+    with pytest.raises(ValueError, match="fisher_vp: the Fisher-vector product gave NaN or inf"):
+        solve_many(fvp, torch.ones(3, 6), iters=3, damping=0.1)
+    assert torch.allclose(solve_many(lambda b: b @ a, torch.ones(3, 6), iters=3, damping=0.0).solutions,
+                          torch.full((3, 6), 0.5))
