@@ -241,8 +241,10 @@ def test_sampled_commands_get_a_stand_episode_at_the_tasks_share(run_dir: Path) 
         np.testing.assert_allclose(m["walking_costs"], w["costs"], rtol=1e-5, atol=1e-6)
         assert m["feasible"] == bool(np.all(np.array(m["costs"]) <= mixed["thresholds"]))
         assert m["walking_feasible"] == w["feasible"]
-    # a stand command given explicitly is one equally weighted episode, and is not counted as walking
-    assert standing["settings"]["stand_share"] == 1.0 and standing["points"][0]["walking_feasible"] is True
+    # a stand command given explicitly is one equally weighted episode, and is not counted as walking: with no
+    # walking episode at all there are no walking costs
+    assert standing["settings"]["stand_share"] == 1.0 and standing["settings"]["episodes"] == 0
+    assert standing["points"][0]["walking_costs"] is None and standing["metrics"]["walking_feasible_fraction"] is None
 
 
 def test_stand_share_is_checked_and_reachable_from_the_cli(run_dir: Path, tmp_path: Path) -> None:

@@ -178,9 +178,11 @@ def _subject(run_dir: Path):
 
 def worst_violation(report: dict[str, Any], key: str = "costs") -> float:
     """max over grid points and constraints of (cost - threshold), per step, floored at 0. `key="walking_costs"`:
-    on the walking commands alone (reports written before the stand episode existed have only `costs`)."""
+    on the walking commands alone (`costs` where a report has none: written before the stand episode existed, or
+    evaluated on stand commands only)."""
     d = np.asarray(report["thresholds"], dtype=np.float64)
-    costs = np.asarray([p.get(key, p["costs"]) for p in report["points"]], dtype=np.float64).reshape(-1, d.shape[0])
+    rows = [p["costs"] if p.get(key) is None else p[key] for p in report["points"]]
+    costs = np.asarray(rows, dtype=np.float64).reshape(-1, d.shape[0])
     return float(max(0.0, np.max(costs - d[None]))) if costs.size else 0.0
 
 

@@ -51,6 +51,7 @@ def build_report(
     thresholds = np.asarray(thresholds, dtype=np.float64)
     weights = np.asarray(rollout.episode_weights, dtype=np.float64)
     walking = np.asarray(rollout.walking, dtype=bool)
+    any_walking = bool(walking.any())  # False only for explicit commands that are all (0, 0, 0)
     walk_weights = np.where(walking, weights, 0.0) / max(float(weights[walking].sum()), 1e-12)
 
     def mean(x: np.ndarray, over: np.ndarray = weights) -> np.ndarray:
@@ -85,8 +86,8 @@ def build_report(
             "margins": _floats(margins[p]),
             "objectives_std": _floats(std(rollout.objectives)[p]),
             "costs_std": _floats(std(rollout.costs)[p]),
-            "walking_costs": _floats(walking_costs[p]),
-            "walking_feasible": bool(walking_feasible[p]),
+            "walking_costs": _floats(walking_costs[p]) if any_walking else None,
+            "walking_feasible": bool(walking_feasible[p]) if any_walking else None,
             "objectives_normalized": _floats(normalized[p]),
             "utility": float(preferences[p] @ normalized[p]),
             "discounted_objectives": _floats(mean(rollout.discounted_objectives)[p]),
@@ -104,7 +105,7 @@ def build_report(
         "own_utility": own_utility(preferences, normalized, feasible),
         "front_size": int(on_front.sum()),
         "feasible_fraction": float(feasible.mean()),
-        "walking_feasible_fraction": float(walking_feasible.mean()),
+        "walking_feasible_fraction": float(walking_feasible.mean()) if any_walking else None,
         "fall_rate": float(mean(rollout.fell).mean()),
         "num_points": int(preferences.shape[0]),
     }
