@@ -126,7 +126,8 @@ def rollout_grid(
     fallen_costs: np.ndarray,
     config: RolloutConfig,
 ) -> GridRollout:
-    """Roll `policy` out at every preference row for `config.episodes` episodes each; see the module docstring.
+    """Roll `policy` out at every preference row on every command of `command_set` (the `config.episodes` walking
+    ones and, by default, the stand episode); see the module docstring.
 
     `make_env(num_envs, seed, **overrides)` builds the task env; `fallen_*` are the per-step values of a robot that
     is down (lower objective bounds, upper cost bounds).
