@@ -247,6 +247,20 @@ def test_sampled_commands_get_a_stand_episode_at_the_tasks_share(run_dir: Path) 
     assert standing["points"][0]["walking_costs"] is None and standing["metrics"]["walking_feasible_fraction"] is None
 
 
+def test_walking_episodes_follow_the_tasks_stand_rule() -> None:
+    """A command below the task's stand threshold is a stand command for the env, so it is not a walking episode."""
+    from legged_cmorl.evaluate.rollout import command_set
+
+    env = make("quadruped", num_envs=1)
+    slow = [[0.05, 0.0, 0.0], [0.8, 0.0, 0.2], [0.0, 0.0, 0.0]]
+    _, weights, walking = command_set(env, RolloutConfig(episodes=3, commands=np.array(slow)))
+    assert walking.tolist() == [False, True, False] and np.allclose(weights, 1 / 3)
+    assert walking.tolist() == (~env.is_stand_command(np.array(slow))).tolist()
+    commands, weights, walking = command_set(env, RolloutConfig(episodes=2, stand_share=0.2))
+    assert walking.tolist() == [True, True, False] and np.allclose(weights, [0.4, 0.4, 0.2])
+    assert commands[-1].tolist() == [0.0, 0.0, 0.0]
+
+
 def test_stand_share_is_checked_and_reachable_from_the_cli(run_dir: Path, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="stand_share"):
         RolloutConfig(stand_share=1.0).validate()

@@ -138,7 +138,11 @@ class LocomotionEnv:
 
     @property
     def standing(self) -> np.ndarray:
-        return terms.is_standing(self._commands, self.config.stand_threshold)
+        return self.is_stand_command(self._commands)
+
+    def is_stand_command(self, commands: np.ndarray) -> np.ndarray:
+        """Which (vx, vy, yaw_rate) rows [B, 3] this task treats as stand commands (all-stance reference), bool [B]."""
+        return terms.is_standing(np.asarray(commands, dtype=np.float64), self.config.stand_threshold)
 
     @property
     def stance_reference(self) -> np.ndarray:
@@ -160,7 +164,7 @@ class LocomotionEnv:
         stand = self.rng.random(n) < self._stand_fraction
         cmd[stand] = 0.0
         # Commands too small to walk meaningfully become exact stand commands (all-stance reference).
-        cmd[terms.is_standing(cmd, self.config.stand_threshold)] = 0.0
+        cmd[self.is_stand_command(cmd)] = 0.0
         self._commands[ids] = cmd
 
     def set_commands(self, commands: np.ndarray) -> None:

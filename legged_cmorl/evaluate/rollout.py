@@ -95,19 +95,26 @@ def evaluation_commands(env: Any, episodes: int, seed: int) -> np.ndarray:
     return (low + (high - low) * rng.uniform(size=(episodes, 3))).astype(np.float32)
 
 
+def _walking(env: Any, commands: np.ndarray) -> np.ndarray:
+    """Which commands the task walks on: the env's own rule (`is_stand_command`), else every non-zero command."""
+    if hasattr(env, "is_stand_command"):
+        return ~np.asarray(env.is_stand_command(commands), dtype=bool)
+    return ~np.all(commands == 0.0, axis=1)
+
+
 def command_set(env: Any, config: RolloutConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(commands [E, 3], episode weights [E], walking [E]) of an evaluation; see the module docstring."""
     if config.commands is not None:
         commands = _validate_commands(config.commands, config.episodes)
         weights = np.full(len(commands), 1.0 / len(commands))
-        return commands, weights, ~np.all(commands == 0.0, axis=1)
-    walk = evaluation_commands(env, config.episodes, config.seed)
+        return commands, weights, _walking(env, commands)
+    commands = evaluation_commands(env, config.episodes, config.seed)
     share = float(getattr(env, "stand_fraction", 0.0)) if config.stand_share is None else float(config.stand_share)
-    if share <= 0.0:
-        return walk, np.full(len(walk), 1.0 / len(walk)), np.ones(len(walk), dtype=bool)
-    commands = np.concatenate([walk, np.zeros((1, 3), dtype=np.float32)])
-    weights = np.append(np.full(len(walk), (1.0 - share) / len(walk)), share)
-    return commands, weights, np.append(np.ones(len(walk), dtype=bool), False)
+    weights = np.full(len(commands), 1.0 / len(commands))
+    if share > 0.0:
+        commands = np.concatenate([commands, np.zeros((1, 3), dtype=np.float32)])
+        weights = np.append((1.0 - share) * weights, share)
+    return commands, weights, _walking(env, commands)
 
 
 def _validate_commands(commands: np.ndarray, episodes: int) -> np.ndarray:
