@@ -86,8 +86,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                                              # time the universal phase: warm-up iterations skip distillation
                                              "comoga.warmup_iterations=0", *args.overrides])
     trainer = Trainer(config, make(args.task, num_envs=args.num_envs, seed=args.seed))
-    runner, ppo_times, ppo_cfg = _ppo_runner(make(args.task, num_envs=args.num_envs, seed=args.seed + 1), args.steps,
-                                    config.network)
+    ppo_env = make(args.task, num_envs=args.num_envs, seed=args.seed + 1)
+    runner, ppo_times, ppo_cfg = _ppo_runner(ppo_env, args.steps, config.network)
     comoga_rows: list[dict[str, float]] = []
     ppo_iter: list[float] = []
     for i in range(args.warmup + args.iterations):

@@ -89,7 +89,7 @@ def plot_constraints(report: dict[str, Any], path: str | os.PathLike) -> None:
     x = w[:, 0] if two else np.arange(len(w), dtype=np.float64)
     stand = report.get("settings", {}).get("stand_share", 0.0)
     walking = (np.array([p["walking_costs"] for p in report["points"]], dtype=np.float64)
-               if stand and stand < 1 and all(p.get("walking_costs") is not None for p in report["points"]) else None)
+               if stand and all(p.get("walking_costs") is not None for p in report["points"]) else None)
     fig, axes = plt.subplots(len(names), 1, figsize=(7.0, 2.3 * len(names)), sharex=True, squeeze=False)
     for k, ax in enumerate(axes[:, 0]):
         satisfied = c[:, k] <= thresholds[k]
