@@ -80,6 +80,24 @@ def test_episode_weights_and_walking_costs_by_hand() -> None:
     assert report["settings"]["stand_share"] == pytest.approx(0.1) and report["settings"]["episodes"] == 1
 
 
+def test_episode_records_reproduce_the_point_means() -> None:
+    """Each point's `episodes` rows, weighted by settings.episode_weights, give its objectives, costs and fall rate;
+    a fall shows on its own episode."""
+    rollout = hand_made_rollout(weights=(0.9, 0.1), walking=(True, False))
+    rollout.fell[2, 0] = True
+    rollout.steps_alive[2, 0] = 40
+    report = report_of(rollout)
+    weights = np.array(report["settings"]["episode_weights"])
+    for point in report["points"]:
+        rows = point["episodes"]
+        assert len(rows) == len(report["settings"]["commands"]) == 2
+        for key in ("objectives", "costs"):
+            np.testing.assert_allclose(weights @ np.array([row[key] for row in rows]), point[key])
+        assert point["fall_rate"] == pytest.approx(weights @ np.array([row["fell"] for row in rows], float))
+    assert [row["fell"] for row in report["points"][2]["episodes"]] == [True, False]
+    assert report["points"][2]["episodes"][0]["steps_alive"] == 40 and report["points"][2]["fall_rate"] == 0.9
+
+
 def test_every_point_flag_is_consistent_with_its_numbers() -> None:
     report = report_of(hand_made_rollout(3))
     thresholds = np.array(report["thresholds"])
