@@ -35,7 +35,7 @@ from legged_cmorl.io import atomic_write_text
 ALGOS = ("comoga", "ls", "lag", "cagrad-lag", "ppo-lag")
 BASELINE = "ppo-lag"
 METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "walking_worst_violation",
-           "feasible_fraction", "fall_rate", "wall_time_s")
+           "feasible_fraction", "all_feasible", "fall_rate", "wall_time_s")
 
 
 def _algos(text: str) -> list[str]:
@@ -203,6 +203,8 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
             "worst_violation": worst_violation(report),
             "walking_worst_violation": worst_violation(report, "walking_costs"),
             "feasible_fraction": m.get("feasible_fraction"),
+            # the worst case over the grid holds every threshold (1.0) or not (0.0); its mean is the seeds' share
+            "all_feasible": float(worst_violation(report) == 0.0),
             "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
             "eval_wall_s": time.perf_counter() - start, "report": report}
 
@@ -248,13 +250,19 @@ def _cell(mean: float | None, std: float | None, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + (f" ± {std:.{digits}f}" if std is not None else "")
 
 
+def _seed_count(method: dict[str, Any]) -> str:
+    """'k/n': how many of the evaluated seeds keep every constraint at every grid point."""
+    share, n = method["mean"].get("all_feasible"), method["n"].get("all_feasible", 0)
+    return "-" if share is None else f"{round(share * n)}/{n}"
+
+
 def markdown_table(doc: dict[str, Any]) -> str:
     lines = [f"# bench learn: {doc['task']}, {doc['env_steps_per_run']} env steps per run "
              f"({doc['iterations']} iterations of {doc['num_envs']} envs x {doc['steps_per_env']} steps), "
              f"seeds {doc['seeds']}", "",
              "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | walking only ↓ | feasible | "
-             "train wall time (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "seeds feasible everywhere | train wall time (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in doc["methods"].items():
         mean, std = m["mean"], m["std"]
         status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
@@ -266,6 +274,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
                      f"{_cell(mean['worst_violation'], std['worst_violation'])} | "
                      f"{_cell(mean['walking_worst_violation'], std['walking_worst_violation'])} | "
                      f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
+                     f"{_seed_count(m)} | "
                      f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
     e = doc["eval"]
     lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} walking episodes per preference and a stand episode "
