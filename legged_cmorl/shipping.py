@@ -53,9 +53,17 @@ def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
             "thresholds": report["thresholds"], "points": points}
 
 
-def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:
-    run = config.get("run", {})
+def train_command(task: str, config: dict[str, Any], payload: dict[str, Any] | None = None) -> str:
+    """The `legged-cmorl train` line that trains this run again: train's own flags plus a `--set` for every setting
+    that differs from today's defaults (so it goes stale when a default moves; the shipped-policy tests check it)."""
+    run, payload = config.get("run", {}), payload or {}
     sets = "".join(f" --set '{item}'" for item in changed_settings(config))
+    return (f"legged-cmorl train --task {task} --algo {run.get('algo', payload.get('algo'))} "
+            f"--iterations {run.get('iterations', payload.get('iteration'))} --num-envs {run.get('num_envs')} "
+            f"--seed {run.get('seed')}{sets} --run-dir runs/ship-{task}")
+
+
+def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:
     defaults_note = ("every other setting at its default; config.json holds the complete record and "
                      "`legged-cmorl train --set` can restate any of it")
     return (
@@ -63,9 +71,7 @@ def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], 
         f"Run `{payload['run_id']}`, algorithm `{payload['algo']}`, iteration {payload['iteration']}.\n\n"
         "Reproduce (from the repository root, after `make install`):\n\n"
         "```\n"
-        f"legged-cmorl train --task {task} --algo {run.get('algo', payload['algo'])} "
-        f"--iterations {run.get('iterations', payload['iteration'])} --num-envs {run.get('num_envs')} "
-        f"--seed {run.get('seed')}{sets} --run-dir runs/ship-{task}\n"
+        f"{train_command(task, config, payload)}\n"
         f"legged-cmorl eval runs/ship-{task}\n"
         f"python -m legged_cmorl.shipping runs/ship-{task}\n"
         "```\n\n"

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from legged_cmorl.policy import SHIPPED_POLICIES_DIR, load_policy, shipped_policy_dir
-from legged_cmorl.shipping import CHECK_SETTINGS, short_check
+from legged_cmorl.shipping import CHECK_SETTINGS, short_check, train_command
 
 SHIPPED = sorted(p.name for p in SHIPPED_POLICIES_DIR.glob("*") if (p / "checkpoints" / "latest.pt").is_file())
 
@@ -49,3 +49,12 @@ def test_shipped_policy_still_meets_its_recorded_constraint_satisfaction(task):
         assert new["satisfied"] == old["satisfied"], (old["preference"], old["costs"], new["costs"])
         np.testing.assert_allclose(new["costs"], old["costs"], atol=0.02)
         np.testing.assert_allclose(new["objectives"], old["objectives"], atol=0.02)
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_shipped_reproduce_command_restates_the_settings_that_differ_from_todays_defaults(task):
+    """A default that moves after shipping must show up as a `--set` in REPRODUCE.md, or the command trains
+    something else."""
+    folder = shipped_policy_dir(task)
+    config = json.loads((folder / "config.json").read_text())
+    assert train_command(task, config) in (folder / "REPRODUCE.md").read_text()
