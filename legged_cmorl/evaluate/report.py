@@ -4,9 +4,8 @@ A point's objectives and costs are weighted means over its episodes (`GridRollou
 commands and the stand command in the task's proportions) of the per-step means, i.e. estimates of the expected
 per-step return under the task's command distribution, which is what the per-step thresholds bound. The costs on the
 walking commands alone are kept beside them (`walking_costs`, `walking_feasible`), and every episode's own numbers
-under `episodes`. Feasibility is judged on those
-means (the CMDP constraint is on an expectation), with the margin threshold - cost kept per constraint so a reader can
-see by how much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in
+under `episodes`. Feasibility is judged on those means (the CMDP constraint is on an expectation), with the margin
+threshold - cost kept per constraint so a reader can see by how much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in
 docs/evaluation.md.
 """
 
@@ -97,8 +96,8 @@ def build_report(
             "mean_steps_alive": float(mean(rollout.steps_alive)[p]),
             "invalid_action_rate": float(mean(rollout.invalid_actions)[p]),
             "physics_reset_rate": float(mean(rollout.physics_resets)[p]),
-            # one row per episode, in the order of settings.commands: which command a point fails on (a fall
-            # on one fast turn is 0.225 of a point's mean and decides its feasibility on its own)
+            # one row per episode, in the order of settings.commands: which command a point fails on (one fall
+            # among a few episodes can decide a point's feasibility on its own)
             "episodes": [{"objectives": _floats(rollout.objectives[p, e]), "costs": _floats(rollout.costs[p, e]),
                           "fell": bool(rollout.fell[p, e]), "steps_alive": int(rollout.steps_alive[p, e])}
                          for e in range(len(weights))],
