@@ -5,8 +5,8 @@ commands and the stand command in the task's proportions) of the per-step means,
 per-step return under the task's command distribution, which is what the per-step thresholds bound. The costs on the
 walking commands alone are kept beside them (`walking_costs`, `walking_feasible`), and every episode's own numbers
 under `episodes`. Feasibility is judged on those means (the CMDP constraint is on an expectation), with the margin
-threshold - cost kept per constraint so a reader can see by how much. Format: docs/contracts.md "Evaluation output"; keys beyond the contract are documented in
-docs/evaluation.md.
+threshold - cost kept per constraint so a reader can see by how much. Format: docs/contracts.md "Evaluation
+output"; keys beyond the contract are documented in docs/evaluation.md.
 """
 
 from __future__ import annotations
