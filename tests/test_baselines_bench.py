@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legged_cmorl.bench.learn import _train_subprocess, markdown_table, summarise, worst_violation
+from legged_cmorl.bench.learn import _train_subprocess, markdown_table, method_settings, summarise, worst_violation
 from legged_cmorl.cli import main as cli_main
 
 
@@ -63,6 +63,13 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     assert cli_main([*args, "--reuse"]) == 0
     rows = json.loads(capsys.readouterr().out)["methods"]["ppo-lag"]["runs"]
     assert "already holds a run" in rows[0]["error"] and rows[1].get("reused") is True
+    # ... unless the benchmark is told to train with that setting: then seed 0 is its run and seed 1 is not
+    assert cli_main([*args, "--reuse", "--set", "ppo_lag.clip_param=0.3"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    rows = doc["methods"]["ppo-lag"]["runs"]
+    assert rows[0].get("reused") is True and "already holds a run" in rows[1]["error"]
+    assert doc["settings"] == {"ppo-lag": ["ppo_lag.clip_param=0.3"]}
+    assert "Settings: ppo-lag: ppo_lag.clip_param=0.3." in (out / "learn.md").read_text()
 
 
 def test_a_method_the_trainer_rejects_is_reported_as_failed(tmp_path: Path) -> None:
@@ -94,3 +101,30 @@ def test_bad_bench_arguments_get_clear_errors(tmp_path: Path, capsys) -> None:
         assert exc.value.code == 2 and flag in capsys.readouterr().err
     assert cli_main(["bench", "learn", "--budget", "100", "--task", "nope", "--out", str(tmp_path / "o")]) == 2
     assert "nope" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_bench_settings_reach_the_methods_whose_config_has_the_section(tmp_path: Path, capsys) -> None:
+    algos = ["comoga", "ls", "ppo-lag"]
+    items = ["comoga.fall_cost=3", "ppo_lag.fall_cost=3", "network.init_std=0.4"]
+    got = method_settings(algos, items)
+    assert got == {"comoga": ["comoga.fall_cost=3", "network.init_std=0.4"],
+                   "ls": ["comoga.fall_cost=3", "network.init_std=0.4"],
+                   "ppo-lag": ["ppo_lag.fall_cost=3", "network.init_std=0.4"]}
+    assert method_settings(["comoga"], []) == {"comoga": []}
+    with pytest.raises(ValueError, match="ppo_lag.fall_cost.*no selected method"):
+        method_settings(["comoga", "ls"], ["ppo_lag.fall_cost=3"])  # taken by no method: not silently dropped
+    with pytest.raises(ValueError, match="comoga.fall_cots"):
+        method_settings(algos, ["comoga.fall_cots=3"])  # a misspelt key fails before anything trains
+    with pytest.raises(ValueError, match="comoga.fall_cost"):
+        method_settings(algos, ["comoga.fall_cost=-1"])  # and so does a value out of range
+    out = tmp_path / "o"
+    assert cli_main(["bench", "learn", "--budget", "100", "--algos", "comoga", "--set", "ppo_lag.fall_cost=3",
+                     "--out", str(out)]) == 2
+    assert "ppo_lag.fall_cost" in capsys.readouterr().err and not (out / "runs").exists()
+
+
+def test_bench_settings_are_what_the_trainer_runs_with(tmp_path: Path) -> None:
+    result = _train_subprocess("ls", "quadruped", 1, 8, 4, 0, tmp_path / "run", False, ("comoga.fall_cost=3",))
+    assert result["status"] == "ok", result
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["comoga"]["fall_cost"] == 3.0 and config["run"]["algo"] == "ls"

@@ -2,6 +2,9 @@
 
     legged-cmorl bench learn --task quadruped --budget 2000000 --seeds 3 --algos comoga,ls,lag,cagrad-lag,ppo-lag --json
 
+`--set KEY=VALUE` moves a setting for every method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`,
+`network.*`).
+
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
 and, from the budget, the same number of iterations): ppo-lag through `legged_cmorl.baselines.train_ppo_lag` in
 this process; comoga / ls / lag / cagrad-lag through the project's trainer, `legged_cmorl.cli.main(["train", ...])`
@@ -91,14 +94,69 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reuse", action="store_true",
                         help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
                              "instead of training it again (others train as usual)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="a training setting for every method whose config has the key's section (run.* and "
+                             "network.* reach all, comoga.* the four trainer methods, ppo_lag.* ppo-lag); "
+                             "repeatable, e.g. --set comoga.fall_cost=3 --set ppo_lag.fall_cost=3")
     parser.add_argument("--json", action="store_true", help="print the result document as JSON")
+
+
+# ------------------------------------------------------------------------------------------------------ settings
+def _default_config(algo: str) -> Any:
+    """The config `legged-cmorl train --algo ALGO` starts from."""
+    if algo == BASELINE:
+        from legged_cmorl.baselines.config import PpoLagConfig
+
+        return PpoLagConfig()
+    from legged_cmorl.runner.config import TrainConfig
+
+    config = TrainConfig()
+    config.run.algo = algo
+    return config
+
+
+def _apply(algo: str, config: Any, overrides: list[str]) -> Any:
+    if algo == BASELINE:
+        from legged_cmorl.baselines.config import apply_overrides
+    else:
+        from legged_cmorl.runner.config import apply_overrides
+    return apply_overrides(config, list(overrides))
+
+
+def method_settings(algos: list[str], overrides: list[str]) -> dict[str, list[str]]:
+    """The `--set` items each method trains with: those whose section (the text before the first dot) its config
+    has. One flag can then move a setting the methods share under different names (`comoga.fall_cost` for the
+    trainer's four, `ppo_lag.fall_cost` for ppo-lag) without naming methods. Every item is applied to each taking
+    method's default config here, so a bad key or value fails before anything trains (a `ValueError` naming the
+    key), and an item that no selected method takes is an error rather than silently ignored."""
+    out: dict[str, list[str]] = {}
+    for algo in algos:
+        sections = set(_default_config(algo).to_dict())
+        out[algo] = [item for item in overrides if item.split("=", 1)[0].split(".", 1)[0] in sections]
+        _apply(algo, _default_config(algo), out[algo])
+    for item in overrides:
+        if not any(item in taken for taken in out.values()):
+            known = sorted({name for algo in algos for name in _default_config(algo).to_dict()})
+            raise ValueError(f"--set {item!r}: no selected method ({', '.join(algos)}) has the section "
+                             f"{item.split('.', 1)[0]!r}; expected one of {', '.join(known)}")
+    return out
+
+
+def expected_changes(algo: str, settings: list[str], steps: int) -> set[str]:
+    """`changed_settings` of the run this benchmark trains (train's own flags and steps_per_env aside)."""
+    from legged_cmorl.runner.config import changed_settings
+
+    config = _apply(algo, _default_config(algo), [*settings, f"run.steps_per_env={steps}"])
+    return {item for item in changed_settings(config.to_dict()) if not item.startswith("run.steps_per_env=")}
 
 
 # ------------------------------------------------------------------------------------------------------ training
 def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
-                      run_dir: Path, force: bool) -> dict[str, Any]:
+                      run_dir: Path, force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
     argv = ["train", "--task", task, "--algo", algo, "--iterations", str(iterations), "--num-envs", str(num_envs),
             "--seed", str(seed), "--run-dir", str(run_dir), "--no-progress", "--set", f"run.steps_per_env={steps}"]
+    for item in settings:
+        argv += ["--set", item]
     if force:
         argv.append("--force")
     code = "import sys; from legged_cmorl.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -129,13 +187,13 @@ def training_wall_time(run_dir: Path) -> float:
 
 
 def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
-                   force: bool) -> dict[str, Any]:
+                   force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
     from legged_cmorl.baselines import train_ppo_lag
 
     start = time.perf_counter()
     try:
         summary = train_ppo_lag(task, iterations=iterations, num_envs=num_envs, seed=seed, run_dir=run_dir,
-                                overrides=[f"run.steps_per_env={steps}"], force=force, console=None)
+                                overrides=[f"run.steps_per_env={steps}", *settings], force=force, console=None)
     except Exception as exc:  # reported in the table like a failed subprocess
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "process_wall_s": time.perf_counter() - start}
@@ -143,10 +201,10 @@ def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: 
 
 
 def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
-                 run_dir: Path) -> dict[str, Any] | None:
+                 run_dir: Path, settings: tuple[str, ...] = ()) -> dict[str, Any] | None:
     """The training row of a run already in `run_dir` that is exactly the one this benchmark would train (same
-    method, task, seed, envs, steps and iterations, every other setting at today's default, all of it finished),
-    or None when there is no such run.
+    method, task, seed, envs, steps and iterations, every other setting at today's default moved by `settings`
+    and by nothing else, all of it finished), or None when there is no such run.
     `--reuse` evaluates it instead of training it again, so an interrupted benchmark, or runs trained beforehand
     with `legged-cmorl train`, cost no second training."""
     try:
@@ -161,8 +219,9 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
         return None
     from legged_cmorl.runner.config import changed_settings
 
-    if [item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")]:
-        return None  # trained with settings other than the defaults this benchmark trains with
+    changed = {item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")}
+    if changed != expected_changes(algo, list(settings), steps):
+        return None  # trained with settings other than the ones this benchmark trains with
     if len(rows) != iterations or rows[-1].get("iteration") != iterations:
         return None
     return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": training_wall_time(run_dir)}
@@ -282,17 +341,22 @@ def markdown_table(doc: dict[str, Any]) -> str:
               f"at the task's share of stand commands, {e['horizon_s']} s horizon; mean ± sample std over the seeds "
               f"that finished. Worst violation: max over grid points and constraints of cost - threshold per step "
               f"(0: all feasible); walking only: the same on the walking commands alone."]
+    moved = {algo: items for algo, items in doc.get("settings", {}).items() if items}
+    lines += ["", "Settings: " + ("; ".join(f"{algo}: {', '.join(items)}" for algo, items in moved.items())
+                                  if moved else "every method at its defaults") + "."]
     return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------------------ main
 def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
-                  force: bool = False, reuse: bool = False, log=sys.stderr) -> dict[str, Any]:
+                  force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
+                  log=sys.stderr) -> dict[str, Any]:
     from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
 
     probe = make(task, num_envs=1)  # unknown task: ValueError listing the known ones, before anything trains
+    settings = method_settings(algos, list(overrides or []))  # a bad --set fails here too
     per_iteration = num_envs * steps_per_env
     iterations = max(1, math.ceil(budget / per_iteration))
     out.mkdir(parents=True, exist_ok=True)
@@ -303,13 +367,15 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
         runs = []
         for seed in range(seeds):
             run_dir = out / "runs" / f"{algo}-seed{seed}"
-            train = reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir) if reuse else None
+            own = tuple(settings[algo])
+            train = (reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, own)
+                     if reuse else None)
             if train is None:
                 print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
                       flush=True)
                 train = (_train_ppo_lag if algo == BASELINE else
                          lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
-                                                                 run_dir, force)
+                                                                 run_dir, force, own)
             else:
                 print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
             row = {"seed": seed, "run_dir": str(run_dir), **train}
@@ -333,7 +399,7 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
     doc: dict[str, Any] = {
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
-        "seeds": list(range(seeds)), "algos": algos,
+        "seeds": list(range(seeds)), "algos": algos, "settings": settings,
         "eval": {"grid": next((r["grid"] for m in methods.values() for r in m["runs"] if "grid" in r), grid),
                  "episodes": episodes, "horizon_s": horizon},
         "methods": methods, "baseline": BASELINE, "ratios_vs_baseline": ratios(methods),
@@ -354,7 +420,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         doc = run_benchmark(args.task, args.budget, args.seeds, args.algos, args.num_envs, args.steps_per_env, out,
                             grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
-                            reuse=args.reuse)
+                            reuse=args.reuse, overrides=args.overrides)
     except ValueError as exc:
         print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)
         return 2
