@@ -117,6 +117,9 @@ def test_bench_settings_reach_the_methods_whose_config_has_the_section(tmp_path:
         method_settings(algos, ["comoga.fall_cots=3"])  # a misspelt key fails before anything trains
     with pytest.raises(ValueError, match="comoga.fall_cost"):
         method_settings(algos, ["comoga.fall_cost=-1"])  # and so does a value out of range
+    for fixed in ("run.num_envs=64", "run.seed=3", "run.steps_per_env=8"):
+        with pytest.raises(ValueError, match="the benchmark's own"):
+            method_settings(algos, [fixed])  # the benchmark's flags set these, for every method alike
     out = tmp_path / "o"
     assert cli_main(["bench", "learn", "--budget", "100", "--algos", "comoga", "--set", "ppo_lag.fall_cost=3",
                      "--out", str(out)]) == 2

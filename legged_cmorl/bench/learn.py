@@ -129,6 +129,13 @@ def method_settings(algos: list[str], overrides: list[str]) -> dict[str, list[st
     trainer's four, `ppo_lag.fall_cost` for ppo-lag) without naming methods. Every item is applied to each taking
     method's default config here, so a bad key or value fails before anything trains (a `ValueError` naming the
     key), and an item that no selected method takes is an error rather than silently ignored."""
+    from legged_cmorl.runner.config import TRAIN_FLAG_KEYS
+
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        if key in TRAIN_FLAG_KEYS or key == "run.steps_per_env":
+            raise ValueError(f"--set {item!r}: {key} is the benchmark's own (--task, --algos, --budget, --num-envs, "
+                             f"--seeds, --steps-per-env); expected a setting it does not fix")
     out: dict[str, list[str]] = {}
     for algo in algos:
         sections = set(_default_config(algo).to_dict())
