@@ -111,6 +111,8 @@ def test_bench_settings_reach_the_methods_whose_config_has_the_section(tmp_path:
                    "ls": ["comoga.fall_cost=3", "network.init_std=0.4"],
                    "ppo-lag": ["ppo_lag.fall_cost=3", "network.init_std=0.4"]}
     assert method_settings(["comoga"], []) == {"comoga": []}
+    # a bare key means what `legged-cmorl train --set` makes of it: the one section of each config that has it
+    assert method_settings(algos, ["fall_cost=3"]) == {algo: ["fall_cost=3"] for algo in algos}
     with pytest.raises(ValueError, match="ppo_lag.fall_cost.*no selected method"):
         method_settings(["comoga", "ls"], ["ppo_lag.fall_cost=3"])  # taken by no method: not silently dropped
     with pytest.raises(ValueError, match="comoga.fall_cots"):

@@ -124,37 +124,43 @@ def _apply(algo: str, config: Any, overrides: list[str]) -> Any:
 
 
 def method_settings(algos: list[str], overrides: list[str]) -> dict[str, list[str]]:
-    """The `--set` items each method trains with: those whose section (the text before the first dot) its config
-    has. One flag can then move a setting the methods share under different names (`comoga.fall_cost` for the
-    trainer's four, `ppo_lag.fall_cost` for ppo-lag) without naming methods. Every item is applied to each taking
-    method's default config here, so a bad key or value fails before anything trains (a `ValueError` naming the
-    key), and an item that no selected method takes is an error rather than silently ignored."""
-    from legged_cmorl.runner.config import TRAIN_FLAG_KEYS
+    """The `--set` items each method trains with: those whose key (resolved as `legged-cmorl train --set` resolves
+    it, `runner.config.override_key`) lies in a section its config has. One flag can then move a setting the
+    methods share under different names (`comoga.fall_cost` for the trainer's four, `ppo_lag.fall_cost` for
+    ppo-lag; a bare `fall_cost` reaches both) without naming methods. Every item is applied to each taking method's
+    default config here, so a bad key or value fails before anything trains (a `ValueError` naming the key); an
+    item that no selected method takes, or one setting what the benchmark's own flags fix, is an error too."""
+    from legged_cmorl.runner.config import TRAIN_FLAG_KEYS, override_key
 
-    for item in overrides:
-        key = item.split("=", 1)[0].strip()
-        if key in TRAIN_FLAG_KEYS or key == "run.steps_per_env":
-            raise ValueError(f"--set {item!r}: {key} is the benchmark's own (--task, --algos, --budget, --num-envs, "
-                             f"--seeds, --steps-per-env); expected a setting it does not fix")
+    fixed = TRAIN_FLAG_KEYS | {"run.steps_per_env"}
+    sections: dict[str, set[str]] = {}
     out: dict[str, list[str]] = {}
     for algo in algos:
-        sections = set(_default_config(algo).to_dict())
-        out[algo] = [item for item in overrides if item.split("=", 1)[0].split(".", 1)[0] in sections]
-        _apply(algo, _default_config(algo), out[algo])
+        config = _default_config(algo)
+        sections[algo] = set(config.to_dict())
+        keys = {item: override_key(config, item) for item in overrides}
+        for item, key in keys.items():
+            if key in fixed:
+                raise ValueError(f"--set {item!r}: {key} is the benchmark's own (--task, --algos, --budget, "
+                                 f"--num-envs, --seeds, --steps-per-env); expected a setting it does not fix")
+        out[algo] = [item for item, key in keys.items() if key is not None and key.split(".", 1)[0] in sections[algo]]
+        _apply(algo, config, out[algo])
     for item in overrides:
         if not any(item in taken for taken in out.values()):
-            known = sorted({name for algo in algos for name in _default_config(algo).to_dict()})
-            raise ValueError(f"--set {item!r}: no selected method ({', '.join(algos)}) has the section "
-                             f"{item.split('.', 1)[0]!r}; expected one of {', '.join(known)}")
+            key = item.split("=", 1)[0].strip()
+            what = f"the section {key.split('.', 1)[0]!r}" if "." in key else f"one setting {key!r}"
+            known = sorted(set().union(*sections.values()))
+            raise ValueError(f"--set {item!r}: no selected method ({', '.join(algos)}) has {what}; expected a key "
+                             f"in one of the sections {', '.join(known)}")
     return out
 
 
-def expected_changes(algo: str, settings: list[str], steps: int) -> set[str]:
-    """`changed_settings` of the run this benchmark trains (train's own flags and steps_per_env aside)."""
+def expected_changes(algo: str, settings: list[str]) -> set[str]:
+    """`changed_settings` of the run this benchmark trains, train's own flags and steps_per_env aside (`settings`
+    never hold those: `method_settings` refuses them)."""
     from legged_cmorl.runner.config import changed_settings
 
-    config = _apply(algo, _default_config(algo), [*settings, f"run.steps_per_env={steps}"])
-    return {item for item in changed_settings(config.to_dict()) if not item.startswith("run.steps_per_env=")}
+    return set(changed_settings(_apply(algo, _default_config(algo), settings).to_dict()))
 
 
 # ------------------------------------------------------------------------------------------------------ training
@@ -227,7 +233,7 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     from legged_cmorl.runner.config import changed_settings
 
     changed = {item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")}
-    if changed != expected_changes(algo, list(settings), steps):
+    if changed != expected_changes(algo, list(settings)):
         return None  # trained with settings other than the ones this benchmark trains with
     if len(rows) != iterations or rows[-1].get("iteration") != iterations:
         return None

@@ -235,6 +235,18 @@ def flat_keys(config: Any) -> list[str]:
     return [f"{f.name}.{g.name}" for f in fields(config) for g in fields(getattr(config, f.name))]
 
 
+def override_key(config: Any, item: str) -> str | None:
+    """The `section.name` that the `--set` item `KEY=VALUE` sets in `config`: KEY itself when it has a dot, else
+    the one section with a field KEY (None when no section or several have one). ConfigError without a '='."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. comoga.max_kl=0.02")
+    key = item.split("=", 1)[0].strip()
+    if "." in key:
+        return key
+    owners = [f.name for f in fields(config) if key in [g.name for g in fields(getattr(config, f.name))]]
+    return f"{owners[0]}.{key}" if len(owners) == 1 else None
+
+
 def apply_dotted_overrides(config: Any, overrides: list[str], validate_fn: Callable[[Any], None]) -> Any:
     """Apply `section.key=value` strings to any config made of dataclass sections, then `validate_fn` it.
 
@@ -242,15 +254,10 @@ def apply_dotted_overrides(config: Any, overrides: list[str], validate_fn: Calla
     `run.env_overrides.NAME=VALUE` sets one env override. Shared by every trainer so `--set` means one thing.
     """
     for item in overrides:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. comoga.max_kl=0.02")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if "." not in key:
-            owners = [f.name for f in fields(config) if key in [g.name for g in fields(getattr(config, f.name))]]
-            if len(owners) != 1:
-                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(flat_keys(config))}")
-            key = f"{owners[0]}.{key}"
+        key, value = override_key(config, item), item.split("=", 1)[1]
+        if key is None:
+            raise ConfigError(f"unknown config key {item.split('=', 1)[0].strip()!r}; "
+                              f"valid keys: {', '.join(flat_keys(config))}")
         section, name = key.split(".", 1)
         if name.startswith("env_overrides.") and section == "run":
             config.run.env_overrides[name.split(".", 1)[1]] = _parse_scalar(value)
