@@ -106,22 +106,22 @@ def test_bad_bench_arguments_get_clear_errors(tmp_path: Path, capsys) -> None:
 def test_bench_settings_reach_the_methods_whose_config_has_the_section(tmp_path: Path, capsys) -> None:
     algos = ["comoga", "ls", "ppo-lag"]
     items = ["comoga.fall_cost=3", "ppo_lag.fall_cost=3", "network.init_std=0.4"]
-    got = method_settings(algos, items)
+    got = method_settings(algos, items, "quadruped")
     assert got == {"comoga": ["comoga.fall_cost=3", "network.init_std=0.4"],
                    "ls": ["comoga.fall_cost=3", "network.init_std=0.4"],
                    "ppo-lag": ["ppo_lag.fall_cost=3", "network.init_std=0.4"]}
-    assert method_settings(["comoga"], []) == {"comoga": []}
+    assert method_settings(["comoga"], [], "quadruped") == {"comoga": []}
     # a bare key means what `legged-cmorl train --set` makes of it: the one section of each config that has it
-    assert method_settings(algos, ["fall_cost=3"]) == {algo: ["fall_cost=3"] for algo in algos}
+    assert method_settings(algos, ["fall_cost=3"], "quadruped") == {algo: ["fall_cost=3"] for algo in algos}
     with pytest.raises(ValueError, match="ppo_lag.fall_cost.*no selected method"):
-        method_settings(["comoga", "ls"], ["ppo_lag.fall_cost=3"])  # taken by no method: not silently dropped
+        method_settings(["comoga", "ls"], ["ppo_lag.fall_cost=3"], "quadruped")  # taken by none: not dropped
     with pytest.raises(ValueError, match="comoga.fall_cots"):
-        method_settings(algos, ["comoga.fall_cots=3"])  # a misspelt key fails before anything trains
+        method_settings(algos, ["comoga.fall_cots=3"], "quadruped")  # a misspelt key fails before anything trains
     with pytest.raises(ValueError, match="comoga.fall_cost"):
-        method_settings(algos, ["comoga.fall_cost=-1"])  # and so does a value out of range
+        method_settings(algos, ["comoga.fall_cost=-1"], "quadruped")  # and so does a value out of range
     for fixed in ("run.num_envs=64", "run.seed=3", "run.steps_per_env=8"):
         with pytest.raises(ValueError, match="the benchmark's own"):
-            method_settings(algos, [fixed])  # the benchmark's flags set these, for every method alike
+            method_settings(algos, [fixed], "quadruped")  # the benchmark's flags set these, for every method alike
     out = tmp_path / "o"
     assert cli_main(["bench", "learn", "--budget", "100", "--algos", "comoga", "--set", "ppo_lag.fall_cost=3",
                      "--out", str(out)]) == 2

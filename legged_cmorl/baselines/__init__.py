@@ -11,7 +11,7 @@ project's own trainer.
 
 from legged_cmorl.baselines.config import BaselineConfigError, PpoLagConfig
 from legged_cmorl.baselines.loader import is_baseline_run, subject_from_baseline_run
-from legged_cmorl.baselines.ppo_lag import main_from_train_args, run, train_ppo_lag
+from legged_cmorl.baselines.ppo_lag import main_from_train_args, ppo_lag_config, run, train_ppo_lag
 
 __all__ = ["BaselineConfigError", "PpoLagConfig", "is_baseline_run", "subject_from_baseline_run",
-           "main_from_train_args", "run", "train_ppo_lag"]
+           "main_from_train_args", "ppo_lag_config", "run", "train_ppo_lag"]

@@ -160,14 +160,23 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     return summary
 
 
-def train_ppo_lag(task: str = "quadruped", iterations: int = 800, num_envs: int = 512, seed: int = 0,
-                  run_dir: str | Path | None = None, overrides: list[str] | None = None, force: bool = False,
-                  console: TextIO | None = sys.stderr) -> dict[str, Any]:
-    """`run` with the train command's knobs; `overrides` are `--set KEY=VALUE` strings (e.g.
-    "ppo_lag.multiplier_lr=0.1", "run.steps_per_env=24", "run.env_overrides.randomize=false")."""
-    config = PpoLagConfig()
-    config.run.task, config.run.iterations, config.run.num_envs, config.run.seed = task, iterations, num_envs, seed
-    apply_overrides(config, list(overrides or []))
+def ppo_lag_config(task: str | None = None, iterations: int | None = None, num_envs: int | None = None,
+                   seed: int | None = None, overrides: list[str] | None = None) -> PpoLagConfig:
+    """The config `legged-cmorl train --algo ppo-lag` trains: the defaults, then the task's own
+    (`runner.task_defaults`: the biped's iterations and cost margin), then these knobs (None: not given) and the
+    `--set KEY=VALUE` strings (e.g. "ppo_lag.multiplier_lr=0.1", "run.env_overrides.randomize=false")."""
+    from legged_cmorl.runner.task_defaults import configure
+
+    flags = [f"run.{key}={value}" for key, value in (("task", task), ("iterations", iterations),
+                                                      ("num_envs", num_envs), ("seed", seed)) if value is not None]
+    return configure(PpoLagConfig, apply_overrides, flags + list(overrides or []))
+
+
+def train_ppo_lag(task: str | None = None, iterations: int | None = None, num_envs: int | None = None,
+                  seed: int | None = None, run_dir: str | Path | None = None, overrides: list[str] | None = None,
+                  force: bool = False, console: TextIO | None = sys.stderr) -> dict[str, Any]:
+    """`run` with the train command's knobs (`ppo_lag_config`; None: the task's default)."""
+    config = ppo_lag_config(task, iterations, num_envs, seed, overrides)
     if run_dir is None:
         run_dir = Path("runs") / f"{config.run.task}-ppo-lag-{time.strftime('%Y%m%d-%H%M%S')}"
     return run(config, run_dir, force=force, console=console)
@@ -180,14 +189,9 @@ def main_from_train_args(args: Any) -> int:
         print("error: --resume: the ppo-lag baseline cannot continue a run (rsl_rl's runner restarts its episodes "
               "and logger); start a new one", file=sys.stderr)
         return 2
-    defaults = PpoLagConfig().run
     try:
         summary = train_ppo_lag(
-            task=args.task or defaults.task,
-            iterations=args.iterations if args.iterations is not None else defaults.iterations,
-            num_envs=args.num_envs if args.num_envs is not None else defaults.num_envs,
-            seed=args.seed if args.seed is not None else defaults.seed,
-            run_dir=args.run_dir, overrides=list(args.overrides or []), force=bool(args.force),
+            task=args.task, iterations=args.iterations, num_envs=args.num_envs, seed=args.seed, run_dir=args.run_dir, overrides=list(args.overrides or []), force=bool(args.force),
             console=None if getattr(args, "no_progress", False) else sys.stderr,
         )
     except ValueError as exc:  # BaselineConfigError and the env's unknown task / override errors

@@ -2,8 +2,10 @@
 
     legged-cmorl bench learn --task quadruped --budget 2000000 --seeds 3 --algos comoga,ls,lag,cagrad-lag,ppo-lag --json
 
-`--set KEY=VALUE` moves a setting for every method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`,
-`network.*`).
+Every method trains with the task's own training defaults (`runner.task_defaults`: the biped's longer warm-up and
+margin), as `legged-cmorl train --task TASK` would; `--set KEY=VALUE` moves a setting on top of them for every
+method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`, `network.*`). Without `--budget`, each run
+trains the task's training length (the quadruped 350 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
 and, from the budget, the same number of iterations): ppo-lag through `legged_cmorl.baselines.train_ppo_lag` in
@@ -78,8 +80,10 @@ def _at_least_two(text: str) -> int:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="quadruped", help="task (default quadruped)")
-    parser.add_argument("--budget", type=_positive, required=True, metavar="ENV_STEPS",
-                        help="env steps per run (rounded up to whole iterations of num_envs x steps_per_env)")
+    parser.add_argument("--budget", type=_positive, default=None, metavar="ENV_STEPS",
+                        help="env steps per run (rounded up to whole iterations of num_envs x steps_per_env); "
+                             "default the task's training iterations x num_envs x steps_per_env (the quadruped "
+                             "4 300 800, the biped 6 144 000)")
     parser.add_argument("--seeds", type=_positive, default=3, help="seeds per method: 0..S-1 (default 3)")
     parser.add_argument("--algos", type=_algos, default=list(ALGOS), help=f"methods (default {','.join(ALGOS)})")
     parser.add_argument("--num-envs", type=_positive, default=512, help="parallel envs of every method (default 512)")
@@ -102,17 +106,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 # ------------------------------------------------------------------------------------------------------ settings
-def _default_config(algo: str) -> Any:
-    """The config `legged-cmorl train --algo ALGO` starts from."""
+def _default_config(algo: str, task: str) -> Any:
+    """The config `legged-cmorl train --task TASK --algo ALGO` starts from: the defaults moved by the task's own
+    (`runner.task_defaults`)."""
+    from legged_cmorl.runner.task_defaults import configure
+
     if algo == BASELINE:
-        from legged_cmorl.baselines.config import PpoLagConfig
+        from legged_cmorl.baselines.config import PpoLagConfig, apply_overrides as apply_ppo_lag
 
-        return PpoLagConfig()
-    from legged_cmorl.runner.config import TrainConfig
+        return configure(PpoLagConfig, apply_ppo_lag, [f"run.task={task}"])
+    from legged_cmorl.runner.config import TrainConfig, apply_overrides
 
-    config = TrainConfig()
-    config.run.algo = algo
-    return config
+    return configure(TrainConfig, apply_overrides, [f"run.task={task}", f"run.algo={algo}"])
+
+
+def default_iterations(task: str) -> int:
+    """The iterations `legged-cmorl train --task TASK` trains (350; the biped 500): the default budget's."""
+    return int(_default_config("comoga", task).run.iterations)
 
 
 def _apply(algo: str, config: Any, overrides: list[str]) -> Any:
@@ -123,20 +133,21 @@ def _apply(algo: str, config: Any, overrides: list[str]) -> Any:
     return apply_overrides(config, list(overrides))
 
 
-def method_settings(algos: list[str], overrides: list[str]) -> dict[str, list[str]]:
+def method_settings(algos: list[str], overrides: list[str], task: str) -> dict[str, list[str]]:
     """The `--set` items each method trains with: those whose key (resolved as `legged-cmorl train --set` resolves
     it, `runner.config.override_key`) lies in a section its config has. One flag can then move a setting the
     methods share under different names (`comoga.fall_cost` for the trainer's four, `ppo_lag.fall_cost` for
     ppo-lag; a bare `fall_cost` reaches both) without naming methods. Every item is applied to each taking method's
     default config here, so a bad key or value fails before anything trains (a `ValueError` naming the key); an
-    item that no selected method takes, or one setting what the benchmark's own flags fix, is an error too."""
+    item that no selected method takes, or one setting what the benchmark's own flags fix, is an error too. The
+    items come on top of the task's own defaults, which every method gets anyway."""
     from legged_cmorl.runner.config import TRAIN_FLAG_KEYS, override_key
 
     fixed = TRAIN_FLAG_KEYS | {"run.steps_per_env"}
     sections: dict[str, set[str]] = {}
     out: dict[str, list[str]] = {}
     for algo in algos:
-        config = _default_config(algo)
+        config = _default_config(algo, task)
         sections[algo] = set(config.to_dict())
         keys = {item: override_key(config, item) for item in overrides}
         for item, key in keys.items():
@@ -155,12 +166,12 @@ def method_settings(algos: list[str], overrides: list[str]) -> dict[str, list[st
     return out
 
 
-def expected_changes(algo: str, settings: list[str]) -> set[str]:
-    """`changed_settings` of the run this benchmark trains, train's own flags and steps_per_env aside (`settings`
-    never hold those: `method_settings` refuses them)."""
+def expected_changes(algo: str, settings: list[str], task: str) -> set[str]:
+    """`changed_settings` of the run this benchmark trains (the task's defaults and `settings`), train's own flags
+    and steps_per_env aside (`settings` never hold those: `method_settings` refuses them)."""
     from legged_cmorl.runner.config import changed_settings
 
-    return set(changed_settings(_apply(algo, _default_config(algo), settings).to_dict()))
+    return set(changed_settings(_apply(algo, _default_config(algo, task), settings).to_dict()))
 
 
 # ------------------------------------------------------------------------------------------------------ training
@@ -233,7 +244,7 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     from legged_cmorl.runner.config import changed_settings
 
     changed = {item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")}
-    if changed != expected_changes(algo, list(settings)):
+    if changed != expected_changes(algo, list(settings), task):
         return None  # trained with settings other than the ones this benchmark trains with
     if len(rows) != iterations or rows[-1].get("iteration") != iterations:
         return None
@@ -361,7 +372,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------------------------------ main
-def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
+def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
                   force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
                   log=sys.stderr) -> dict[str, Any]:
@@ -369,8 +380,10 @@ def run_benchmark(task: str, budget: int, seeds: int, algos: list[str], num_envs
     from legged_cmorl.envs import make
 
     probe = make(task, num_envs=1)  # unknown task: ValueError listing the known ones, before anything trains
-    settings = method_settings(algos, list(overrides or []))  # a bad --set fails here too
+    settings = method_settings(algos, list(overrides or []), task)  # a bad --set fails here too
     per_iteration = num_envs * steps_per_env
+    if budget is None:  # what `legged-cmorl train --task TASK` trains, at these envs and steps
+        budget = default_iterations(task) * per_iteration
     iterations = max(1, math.ceil(budget / per_iteration))
     out.mkdir(parents=True, exist_ok=True)
     methods: dict[str, dict[str, Any]] = {}

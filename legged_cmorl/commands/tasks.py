@@ -1,4 +1,5 @@
-"""`legged-cmorl tasks`: list the tasks with their robot, objectives, constraints and per-step thresholds.
+"""`legged-cmorl tasks`: list the tasks with their robot, objectives, constraints, per-step thresholds and the
+training settings that differ from the defaults for them (`runner.task_defaults`).
 
 Reads the task configs and robot specs only (no physics is compiled), so it answers instantly.
 """
@@ -10,6 +11,7 @@ import json
 
 from legged_cmorl.envs.config import TASKS
 from legged_cmorl.envs.terms import CONSTRAINT_NAMES, OBJECTIVE_BOUNDS, OBJECTIVES
+from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +41,7 @@ def describe(task: str) -> dict:
         "commands": {"lin_vel_x": list(cmd.lin_vel_x), "lin_vel_y": list(cmd.lin_vel_y),
                      "yaw_rate": list(cmd.yaw_rate), "stand_fraction": cmd.stand_fraction},
         "gymnasium_id": f"legged_cmorl/{task.capitalize()}-v0",
+        "training_defaults": dict(TASK_TRAINING_DEFAULTS.get(task, {})),
     }
 
 
@@ -64,4 +67,6 @@ def main(args: argparse.Namespace) -> int:
         c = t["commands"]
         print(f"  commands: vx {c['lin_vel_x']} m/s, vy {c['lin_vel_y']} m/s, yaw {c['yaw_rate']} rad/s, "
               f"{c['stand_fraction']:.0%} told to stand")
+        if t["training_defaults"]:
+            print("  trains with: " + ", ".join(f"{k}={v}" for k, v in t["training_defaults"].items()))
     return 0

@@ -17,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
     parser.add_argument("--algo", default=None,
                         help="comoga (default) or a baseline: ls, lag, cagrad-lag (this trainer), ppo-lag (rsl_rl)")
-    parser.add_argument("--iterations", type=int, default=None, help="total training iterations (also on --resume)")
+    parser.add_argument("--iterations", type=int, default=None, help="total training iterations (also on --resume); default the task's "
+                        "(350; the biped 500, legged_cmorl/runner/task_defaults.py)")
     parser.add_argument("--num-envs", type=int, default=None, help="parallel environments")
     parser.add_argument("--seed", type=int, default=None, help="random seed")
     parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")
@@ -29,13 +30,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig:
-    config = TrainConfig()
+    """The defaults, then the task's own (`runner.task_defaults`), then the flags and `--set` items."""
+    from legged_cmorl.runner.task_defaults import configure
+
     flat = []
     for key, value in (("task", args.task), ("algo", args.algo), ("iterations", args.iterations),
                        ("num_envs", args.num_envs), ("seed", args.seed)):
         if value is not None:
             flat.append(f"run.{key}={value}")
-    return apply_overrides(config, flat + list(args.overrides))
+    return configure(TrainConfig, apply_overrides, flat + list(args.overrides))
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,0 +1,57 @@
+"""Per-task training defaults: what a task trains with unless a flag or `--set` says otherwise.
+
+Most settings suit every task and live in the config dataclasses. Where a task needs another value, it is stated
+here once, for every method: `legged-cmorl train --task biped` (any `--algo`) and `legged-cmorl bench learn --task
+biped` then train the recipe that is measured, without the user having to know it. The items are the `--set` items
+of the task's recipe, with keys resolved the way `--set` resolves them (`runner.config.override_key`), so a bare
+`cost_margin` reaches `comoga.cost_margin` of the trainer's methods and `ppo_lag.cost_margin` of ppo-lag alike. An
+item a method's config has no field for (ppo-lag has no warm-up) does not apply to it.
+
+Order: the config's defaults, then the task's defaults, then train's flags and `--set` (which win). config.json
+records the resulting values, so a run's record does not depend on this table.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Callable, TypeVar
+
+# No import of the config modules here: `legged-cmorl tasks` reads the table without loading torch.
+TASK_TRAINING_DEFAULTS: dict[str, dict[str, Any]] = {
+    # Falls are absorbing, so the biped's balance and height estimates start far above their budgets and every
+    # group step of its first ~105 iterations is a recovery step. With the 150-iteration warm-up the universal
+    # phase began before it walked and every preference stepped in place (HV 0.58); a 300-iteration warm-up,
+    # 500 in all, and margin 0.2 walk at every seed tried (HV 0.65-0.70, docs/training.md "The biped walks").
+    "biped": {"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.2},
+}
+
+C = TypeVar("C")
+
+
+def task_default_items(config: Any, task: str) -> list[str]:
+    """The task's defaults that `config` has a field for, as `section.key=value` items (none for a task without
+    defaults, or an unknown task: that error belongs to the env)."""
+    from legged_cmorl.runner.config import override_key
+
+    items = []
+    for key, value in TASK_TRAINING_DEFAULTS.get(task, {}).items():
+        item = f"{key}={value if isinstance(value, str) else json.dumps(value)}"
+        resolved = override_key(config, item)
+        if resolved is not None and _has_field(config, resolved):
+            items.append(f"{resolved}={item.split('=', 1)[1]}")
+    return items
+
+
+def configure(default: Callable[[], C], apply: Callable[[C, list[str]], C], items: list[str]) -> C:
+    """`default()` moved by its task's defaults, then by `items` (train's flags and `--set` items, which win).
+
+    The task is the one `items` name (`run.task=...`, `--task`), else the default's: applying `items` alone first
+    finds it, and reports a bad item the same way."""
+    task = apply(default(), list(items)).run.task
+    config = default()
+    return apply(config, task_default_items(config, task) + list(items))
+
+
+def _has_field(config: Any, key: str) -> bool:
+    section, name = key.split(".", 1)
+    return hasattr(getattr(config, section, None), name)
