@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from legged_cmorl.baselines import PpoLagConfig, ppo_lag_config
-from legged_cmorl.bench.learn import default_iterations, expected_changes, method_settings, reusable_run
+from legged_cmorl.bench.learn import (default_iterations, expected_changes, markdown_table, method_settings,
+                                     reusable_run, summarise)
 from legged_cmorl.commands.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
@@ -84,3 +85,12 @@ def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
     config["comoga"]["warmup_iterations"] = TrainConfig().comoga.warmup_iterations
     (run_dir / "config.json").write_text(json.dumps(config))
     assert reusable_run("ls", "biped", 2, 8, 4, 0, run_dir) is None
+
+
+def test_bench_learn_table_names_the_task_defaults() -> None:
+    doc = {"task": "biped", "iterations": 500, "num_envs": 512, "steps_per_env": 24, "budget_env_steps": 6144000,
+           "env_steps_per_run": 6144000, "seeds": [0], "algos": ["ls"], "eval": {"grid": 11, "episodes": 4,
+           "horizon_s": 10.0}, "methods": {"ls": {**summarise([]), "runs": []}}, "settings": {"ls": []},
+           "task_defaults": TASK_TRAINING_DEFAULTS["biped"]}
+    assert ("Settings: every method at its defaults and the biped's own (iterations=500, warmup_iterations=300, "
+            "cost_margin=0.2).") in markdown_table(doc)

@@ -366,8 +366,11 @@ def markdown_table(doc: dict[str, Any]) -> str:
               f"that finished. Worst violation: max over grid points and constraints of cost - threshold per step "
               f"(0: all feasible); walking only: the same on the walking commands alone."]
     moved = {algo: items for algo, items in doc.get("settings", {}).items() if items}
-    lines += ["", "Settings: " + ("; ".join(f"{algo}: {', '.join(items)}" for algo, items in moved.items())
-                                  if moved else "every method at its defaults") + "."]
+    own = doc.get("task_defaults") or {}
+    defaults = "its defaults" + (f" and the {doc['task']}'s own ({', '.join(f'{k}={v}' for k, v in own.items())})"
+                                 if own else "")
+    lines += ["", "Settings: every method at " + defaults + ("; moved by --set: " + "; ".join(
+        f"{algo}: {', '.join(items)}" for algo, items in moved.items()) if moved else "") + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -378,6 +381,7 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
                   log=sys.stderr) -> dict[str, Any]:
     from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
+    from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS
 
     probe = make(task, num_envs=1)  # unknown task: ValueError listing the known ones, before anything trains
     settings = method_settings(algos, list(overrides or []), task)  # a bad --set fails here too
@@ -426,6 +430,7 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
         "seeds": list(range(seeds)), "algos": algos, "settings": settings,
+        "task_defaults": dict(TASK_TRAINING_DEFAULTS.get(task, {})),
         "eval": {"grid": next((r["grid"] for m in methods.values() for r in m["runs"] if "grid" in r), grid),
                  "episodes": episodes, "horizon_s": horizon},
         "methods": methods, "baseline": BASELINE, "ratios_vs_baseline": ratios(methods),
