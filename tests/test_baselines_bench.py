@@ -17,8 +17,10 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     out = tmp_path / "bench"
     args = ["bench", "learn", "--budget", "200", "--seeds", "2", "--algos", "ppo-lag", "--num-envs", "8",
             "--steps-per-env", "8", "--grid", "2", "--episodes", "1", "--horizon", "0.2", "--out", str(out), "--json"]
-    assert cli_main(args) == 0
-    doc = json.loads(capsys.readouterr().out)  # stdout holds the JSON document only (rsl_rl's prints kept off it)
+    assert cli_main([*args, "--reuse"]) == 0  # nothing to reuse yet: said up front, then everything trains
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)  # stdout holds the JSON document only (rsl_rl's prints kept off it)
+    assert "holds no runs to reuse" in captured.err
     assert doc == json.loads((out / "learn.json").read_text())
     assert doc["iterations"] == 4 and doc["env_steps_per_run"] == 4 * 8 * 8  # the budget, rounded up
     method = doc["methods"]["ppo-lag"]
@@ -45,7 +47,9 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     # --reuse: the finished runs are evaluated again, not retrained (their files stay byte-identical)
     trained = {p: p.read_bytes() for p in (out / "runs").rglob("*") if p.is_file() and "eval" not in p.parts}
     assert cli_main([*args, "--reuse"]) == 0
-    again = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    again = json.loads(captured.out)
+    assert "holds no runs" not in captured.err
     assert [r.get("reused") for r in again["methods"]["ppo-lag"]["runs"]] == [True, True]
     assert [r["hypervolume"] for r in again["methods"]["ppo-lag"]["runs"]] == hv
     assert {p: p.read_bytes() for p in trained} == trained

@@ -378,10 +378,12 @@ def markdown_table(doc: dict[str, Any]) -> str:
 def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
                   force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
-                  log=sys.stderr) -> dict[str, Any]:
+                  log=None) -> dict[str, Any]:
     from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
     from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS
+
+    log = sys.stderr if log is None else log  # looked up per call, so a redirected stderr gets the progress lines
 
     probe = make(task, num_envs=1)  # unknown task: ValueError listing the known ones, before anything trains
     settings = method_settings(algos, list(overrides or []), task)  # a bad --set fails here too
@@ -389,6 +391,9 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
     if budget is None:  # what `legged-cmorl train --task TASK` trains, at these envs and steps
         budget = default_iterations(task) * per_iteration
     iterations = max(1, math.ceil(budget / per_iteration))
+    if reuse and not any((out / "runs").glob("*-seed*")):
+        # said up front: a --reuse pointed at the wrong folder would otherwise start training every run quietly
+        print(f"bench learn: --reuse: {out / 'runs'} holds no runs to reuse; every run trains", file=log, flush=True)
     out.mkdir(parents=True, exist_ok=True)
     methods: dict[str, dict[str, Any]] = {}
     curves: dict[str, list[dict[str, np.ndarray]]] = {}
