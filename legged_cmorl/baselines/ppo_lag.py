@@ -191,7 +191,8 @@ def main_from_train_args(args: Any) -> int:
         return 2
     try:
         summary = train_ppo_lag(
-            task=args.task, iterations=args.iterations, num_envs=args.num_envs, seed=args.seed, run_dir=args.run_dir, overrides=list(args.overrides or []), force=bool(args.force),
+            task=args.task, iterations=args.iterations, num_envs=args.num_envs, seed=args.seed, run_dir=args.run_dir,
+            overrides=list(args.overrides or []), force=bool(args.force),
             console=None if getattr(args, "no_progress", False) else sys.stderr,
         )
     except ValueError as exc:  # BaselineConfigError and the env's unknown task / override errors

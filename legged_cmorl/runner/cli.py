@@ -17,8 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
     parser.add_argument("--algo", default=None,
                         help="comoga (default) or a baseline: ls, lag, cagrad-lag (this trainer), ppo-lag (rsl_rl)")
-    parser.add_argument("--iterations", type=int, default=None, help="total training iterations (also on --resume); default the task's "
-                        "(350; the biped 500, legged_cmorl/runner/task_defaults.py)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="total training iterations (also on --resume); default the task's (350; the biped 500, "
+                             "legged_cmorl/runner/task_defaults.py)")
     parser.add_argument("--num-envs", type=int, default=None, help="parallel environments")
     parser.add_argument("--seed", type=int, default=None, help="random seed")
     parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")
