@@ -109,13 +109,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _default_config(algo: str, task: str) -> Any:
     """The config `legged-cmorl train --task TASK --algo ALGO` starts from: the defaults moved by the task's own
     (`runner.task_defaults`)."""
-    from legged_cmorl.runner.task_defaults import configure
-
     if algo == BASELINE:
-        from legged_cmorl.baselines.config import PpoLagConfig, apply_overrides as apply_ppo_lag
+        from legged_cmorl.baselines import ppo_lag_config
 
-        return configure(PpoLagConfig, apply_ppo_lag, [f"run.task={task}"])
+        return ppo_lag_config(task)
     from legged_cmorl.runner.config import TrainConfig, apply_overrides
+    from legged_cmorl.runner.task_defaults import configure
 
     return configure(TrainConfig, apply_overrides, [f"run.task={task}", f"run.algo={algo}"])
 
@@ -367,10 +366,12 @@ def markdown_table(doc: dict[str, Any]) -> str:
               f"(0: all feasible); walking only: the same on the walking commands alone."]
     moved = {algo: items for algo, items in doc.get("settings", {}).items() if items}
     own = doc.get("task_defaults") or {}
-    defaults = "its defaults" + (f" and the {doc['task']}'s own ({', '.join(f'{k}={v}' for k, v in own.items())})"
-                                 if own else "")
-    lines += ["", "Settings: every method at " + defaults + ("; moved by --set: " + "; ".join(
-        f"{algo}: {', '.join(items)}" for algo, items in moved.items()) if moved else "") + "."]
+    settings = "Settings: every method at its defaults"
+    if own:
+        settings += f" and the {doc['task']}'s own ({', '.join(f'{k}={v}' for k, v in own.items())})"
+    if moved:
+        settings += "; moved by --set: " + "; ".join(f"{algo}: {', '.join(items)}" for algo, items in moved.items())
+    lines += ["", settings + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -381,7 +382,7 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
                   log=None) -> dict[str, Any]:
     from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
-    from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS
+    from legged_cmorl.runner.task_defaults import task_defaults
 
     log = sys.stderr if log is None else log  # looked up per call, so a redirected stderr gets the progress lines
 
@@ -435,7 +436,7 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
         "seeds": list(range(seeds)), "algos": algos, "settings": settings,
-        "task_defaults": dict(TASK_TRAINING_DEFAULTS.get(task, {})),
+        "task_defaults": task_defaults(task),
         "eval": {"grid": next((r["grid"] for m in methods.values() for r in m["runs"] if "grid" in r), grid),
                  "episodes": episodes, "horizon_s": horizon},
         "methods": methods, "baseline": BASELINE, "ratios_vs_baseline": ratios(methods),

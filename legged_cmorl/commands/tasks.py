@@ -11,7 +11,7 @@ import json
 
 from legged_cmorl.envs.config import TASKS
 from legged_cmorl.envs.terms import CONSTRAINT_NAMES, OBJECTIVE_BOUNDS, OBJECTIVES
-from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS
+from legged_cmorl.runner.task_defaults import task_defaults
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +41,7 @@ def describe(task: str) -> dict:
         "commands": {"lin_vel_x": list(cmd.lin_vel_x), "lin_vel_y": list(cmd.lin_vel_y),
                      "yaw_rate": list(cmd.yaw_rate), "stand_fraction": cmd.stand_fraction},
         "gymnasium_id": f"legged_cmorl/{task.capitalize()}-v0",
-        "training_defaults": dict(TASK_TRAINING_DEFAULTS.get(task, {})),
+        "training_defaults": task_defaults(task),
     }
 
 

@@ -28,17 +28,22 @@ TASK_TRAINING_DEFAULTS: dict[str, dict[str, Any]] = {
 C = TypeVar("C")
 
 
+def task_defaults(task: str) -> dict[str, Any]:
+    """A copy of the task's row of the table (empty for a task without defaults, or an unknown task: that error
+    belongs to the env)."""
+    return dict(TASK_TRAINING_DEFAULTS.get(task, {}))
+
+
 def task_default_items(config: Any, task: str) -> list[str]:
-    """The task's defaults that `config` has a field for, as `section.key=value` items (none for a task without
-    defaults, or an unknown task: that error belongs to the env)."""
+    """The task's defaults that `config` has a field for, as `section.key=value` items."""
     from legged_cmorl.runner.config import override_key
 
     items = []
-    for key, value in TASK_TRAINING_DEFAULTS.get(task, {}).items():
-        item = f"{key}={value if isinstance(value, str) else json.dumps(value)}"
-        resolved = override_key(config, item)
+    for key, value in task_defaults(task).items():
+        text = value if isinstance(value, str) else json.dumps(value)
+        resolved = override_key(config, f"{key}={text}")
         if resolved is not None and _has_field(config, resolved):
-            items.append(f"{resolved}={item.split('=', 1)[1]}")
+            items.append(f"{resolved}={text}")
     return items
 
 
