@@ -1,6 +1,8 @@
 """`legged-cmorl eval RUN_DIR [--grid K] [--episodes E] [--stand-share S] [--json]`: score a run on a preference grid.
 
-Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and prints a table (or, with --json, the document).
+Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and the tracking evaluation {tracking.json,
+tracking.png} (achieved against commanded velocity on the task's command grid, falls, power, cost of transport;
+with --randomize also tracking_randomized.*), and prints a table (or, with --json, the front document).
 """
 
 from __future__ import annotations
@@ -57,6 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="envs per batch; bigger grids run in chunks (default 1024)")
     parser.add_argument("--domain-randomization", action="store_true",
                         help="evaluate with the task's domain randomisation on (off by default)")
+    parser.add_argument("--randomize", action="store_true",
+                        help="also run the tracking evaluation with domain randomisation and pushes "
+                             "(tracking_randomized.json / .png)")
+    parser.add_argument("--robots", type=_int_at_least(1, "robots per command"), default=None,
+                        help="robots per (preference, command) of the tracking evaluation (default 1, exact without "
+                             "randomisation; 8 with --randomize)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/eval)")
     parser.add_argument("--json", action="store_true", help="print the front.json document instead of a table")
 
@@ -64,7 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from legged_cmorl.evaluate.evaluation import evaluate, write_outputs
+    from legged_cmorl.evaluate.evaluation import evaluate, evaluate_tracking_grid, write_outputs, write_tracking
+    from legged_cmorl.evaluate.tracking import TrackingConfig, format_tracking_summary
     from legged_cmorl.evaluate.report import format_table
     from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
     from legged_cmorl.baselines import is_baseline_run, subject_from_baseline_run
@@ -90,6 +99,15 @@ def main(args: argparse.Namespace) -> int:
         report = evaluate(subject, grid=args.grid, config=config)
         out_dir = args.out if args.out is not None else subject.run_dir / "eval"
         paths = write_outputs(report, out_dir)
+        tracking = [("tracking", TrackingConfig(robots=args.robots or 1, seed=args.seed))]
+        if args.randomize:
+            tracking.append(("tracking_randomized",
+                             TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True)))
+        summaries = []
+        for stem, tracking_config in tracking:
+            doc = evaluate_tracking_grid(subject, grid=args.grid, config=tracking_config)
+            paths.update(write_tracking(doc, out_dir, stem))
+            summaries.append((stem, doc))
     except (CheckpointError, ValueError) as exc:
         print(f"legged-cmorl eval: error: {exc}", file=sys.stderr)
         return 2
@@ -97,5 +115,8 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         print(format_table(report))
+        for stem, doc in summaries:
+            print(f"{stem} (achieved velocity on the task's command grid, per preference):")
+            print(format_tracking_summary(doc))
         print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0

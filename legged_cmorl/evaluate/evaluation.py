@@ -14,6 +14,7 @@ from legged_cmorl.evaluate.grid import preference_grid
 from legged_cmorl.evaluate.report import build_report
 from legged_cmorl.evaluate.rollout import RolloutConfig, rollout_grid
 from legged_cmorl.evaluate.subjects import EvalSubject
+from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking
 from legged_cmorl.io import atomic_write_text
 
 # Points per simplex edge when none is asked for: 11 w's for two objectives, 21 for three.
@@ -43,6 +44,27 @@ def evaluate(subject: EvalSubject, grid: int | None = None, config: RolloutConfi
         subject={"algo": subject.algo, "source": subject.source, "iteration": subject.iteration,
                  "run_dir": None if subject.run_dir is None else str(subject.run_dir)},
     )
+
+
+def evaluate_tracking_grid(subject: EvalSubject, grid: int | None = None,
+                           config: TrackingConfig | None = None) -> dict[str, Any]:
+    """The tracking document (`legged_cmorl.evaluate.tracking`) of the subject on the same preference grid."""
+    k = default_grid(subject.num_objectives) if grid is None else grid
+    doc = evaluate_tracking(subject.policy, subject.make_env, preference_grid(subject.num_objectives, k), config)
+    doc["subject"] = {"algo": subject.algo, "source": subject.source, "iteration": subject.iteration}
+    return doc
+
+
+def write_tracking(doc: dict[str, Any], out_dir: str | os.PathLike, stem: str = "tracking") -> dict[str, Path]:
+    """STEM.json and STEM.png in `out_dir`, each written atomically."""
+    from legged_cmorl.evaluate.tracking_plot import plot_tracking  # matplotlib only when plotting
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {f"{stem}.json": out_dir / f"{stem}.json", f"{stem}.png": out_dir / f"{stem}.png"}
+    atomic_write_text(paths[f"{stem}.json"], json.dumps(doc, indent=2) + "\n")
+    plot_tracking(doc, paths[f"{stem}.png"])
+    return paths
 
 
 def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:

@@ -1,0 +1,235 @@
+"""Tracking evaluation: what a user sees when they command a velocity at a preference.
+
+For every preference of the grid and every command of a fixed per-task command grid (`tracking_commands`), R robots
+walk for `horizon_s` with the command frozen. After `settle_s` the base-frame velocity (vx, vy, yaw rate), the joint
+power and the fall count are averaged per episode. Reported per (w, command): achieved velocity, per-axis error
+|achieved - command|, share of robots that fell, mean mechanical power sum_j |tau_j qdot_j| (W) and the cost of
+transport CoT = power / (m g |v_xy|) at the achieved planar speed (walking commands with a planar part only).
+
+A robot that falls is reset by the env and would go on walking: from its fall on, its steps are left out of the
+velocity and power means, and the fall is counted. A robot that falls before the measurement window has no
+velocity; its row then holds NaN, so a summary built on it can never pass.
+
+With `randomize=True` the task's domain randomisation is on and every robot gets a push every `push_interval_s`
+(the task's pushes come every 8 s, longer than an evaluation episode).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from legged_cmorl.evaluate.subjects import PreferencePolicy
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    horizon_s: float = 6.0
+    settle_s: float = 2.0  # the velocity and power means start here
+    robots: int = 4  # per (preference, command); identical without randomisation, so 1 is exact there
+    seed: int = 0
+    randomize: bool = False
+    push_interval_s: float = 2.5  # with randomize: a push every this many seconds
+    max_envs: int = 1024
+
+    def validate(self) -> None:
+        if not (np.isfinite(self.horizon_s) and np.isfinite(self.settle_s) and 0 <= self.settle_s < self.horizon_s):
+            raise ValueError(f"horizon_s / settle_s: expected 0 <= settle_s < horizon_s, got {self.settle_s!r} / "
+                             f"{self.horizon_s!r}")
+        if not isinstance(self.robots, (int, np.integer)) or self.robots < 1:
+            raise ValueError(f"robots: expected an integer >= 1, got {self.robots!r}")
+        if not (np.isfinite(self.push_interval_s) and self.push_interval_s > 0):
+            raise ValueError(f"push_interval_s: expected a positive number, got {self.push_interval_s!r}")
+        if not isinstance(self.max_envs, (int, np.integer)) or self.max_envs < 1:
+            raise ValueError(f"max_envs: expected an integer >= 1, got {self.max_envs!r}")
+
+
+def tracking_commands(lin_vel_x: tuple[float, float], lin_vel_y: tuple[float, float],
+                      yaw_rate: tuple[float, float]) -> list[tuple[str, tuple[float, float, float]]]:
+    """The fixed command grid of a task with these command ranges: (name, (vx, vy, yaw_rate)) rows.
+
+    Forward at a third, two thirds and all of the top speed; backward at half and all of the backward range;
+    lateral both ways, yaw in place both ways, forward with yaw and forward with lateral; stand. An axis whose range
+    is empty (the biped has no lateral command) gets no rows.
+    """
+    (x_lo, x_hi), (y_lo, y_hi), (r_lo, r_hi) = lin_vel_x, lin_vel_y, yaw_rate
+    rows: list[tuple[str, tuple[float, float, float]]] = [("stand", (0.0, 0.0, 0.0))]
+    if x_hi > 0:
+        rows += [(f"forward {f * x_hi:.2f}", (f * x_hi, 0.0, 0.0)) for f in (1 / 3, 2 / 3, 1.0)]
+    if x_lo < 0:
+        rows += [(f"backward {f * x_lo:.2f}", (f * x_lo, 0.0, 0.0)) for f in (0.5, 1.0)]
+    for name, value in (("left", y_hi), ("right", y_lo)):
+        if value != 0:
+            rows.append((f"lateral {name} {value:.2f}", (0.0, value, 0.0)))
+    for name, value in (("left", r_hi), ("right", r_lo)):
+        if value != 0:
+            rows.append((f"yaw {name} {value:.2f}", (0.0, 0.0, value)))
+    if x_hi > 0 and r_hi > 0:
+        rows.append((f"forward {x_hi / 3:.2f} + yaw {r_hi:.2f}", (x_hi / 3, 0.0, r_hi)))
+    if x_hi > 0 and y_hi > 0:
+        rows.append((f"forward {x_hi / 3:.2f} + lateral {y_hi:.2f}", (x_hi / 3, y_hi, 0.0)))
+    return [(name, tuple(round(v, 4) for v in cmd)) for name, cmd in rows]
+
+
+def task_tracking_commands(env: Any) -> list[tuple[str, tuple[float, float, float]]]:
+    """`tracking_commands` for the command ranges an env samples from (the task config's, else the robot's)."""
+    config, robot = env.config, env.robot.commands
+    ranges = [getattr(config, key) or getattr(robot, key) for key in ("lin_vel_x", "lin_vel_y", "yaw_rate")]
+    return tracking_commands(*(tuple(float(v) for v in r) for r in ranges))
+
+
+def robot_mass(env: Any) -> float:
+    """Nominal mass of the robot (every body of the base's kinematic tree), kg."""
+    m = env.model
+    base = m.body(env.robot.base_body).id
+    return float(sum(m.body_mass[b] for b in range(1, m.nbody) if m.body_rootid[b] == m.body_rootid[base]))
+
+
+def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], preferences: np.ndarray,
+                      config: TrackingConfig | None = None) -> dict[str, Any]:
+    """Roll `policy` out on every (preference, tracking command) and return the tracking document (JSON-able).
+
+    `make_env(num_envs, seed, **overrides)` builds the task env.
+    """
+    config = config or TrackingConfig()
+    config.validate()
+    preferences = np.asarray(preferences, dtype=np.float32)
+    overrides: dict[str, Any] = {"resample_commands": False, "randomize": bool(config.randomize)}
+    if config.randomize:
+        overrides["push_interval_s"] = float(config.push_interval_s)
+    probe = make_env(num_envs=1, seed=config.seed, **overrides)
+    rows = task_tracking_commands(probe)
+    mass = robot_mass(probe)
+    if preferences.ndim != 2 or preferences.shape[1] != probe.num_objectives:
+        raise ValueError(f"preferences: expected [P, {probe.num_objectives}], got shape {preferences.shape}")
+    dt = float(probe.control_dt)
+    horizon = max(1, min(int(round(config.horizon_s / dt)), int(probe.max_episode_steps)))
+    settle = min(int(round(config.settle_s / dt)), horizon - 1)
+    del probe
+
+    commands = np.array([c for _, c in rows], dtype=np.float64)
+    # one env per (preference p, command c, robot r): row ((p * C) + c) * R + r
+    P, C, R = len(preferences), len(commands), config.robots
+    per_point = C * R
+    points_per_chunk = max(1, config.max_envs // per_point)
+    parts = []
+    for index, start in enumerate(range(0, P, points_per_chunk)):
+        w = preferences[start:start + points_per_chunk]
+        env = make_env(num_envs=len(w) * per_point, seed=config.seed + index, **overrides)
+        cmd = np.tile(np.repeat(commands, R, axis=0), (len(w), 1))
+        parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, horizon, settle))
+    stats = {key: np.concatenate([p[key] for p in parts]).reshape(P, C, R, *parts[0][key].shape[1:])
+             for key in parts[0]}
+    return _document(preferences, rows, commands, stats, mass, config, dt, horizon, settle)
+
+
+def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.ndarray, horizon: int,
+             settle: int) -> dict[str, np.ndarray]:
+    from legged_cmorl.envs.terms import base_ang_vel, base_lin_vel
+
+    B = env.num_envs
+    env.reset()
+    env.set_commands(commands)
+    obs = env.observe()
+    alive = np.ones(B, dtype=bool)
+    vel_sum, power_sum, counted = np.zeros((B, 3)), np.zeros(B), np.zeros(B)
+    for t in range(horizon):
+        obs, _obj, _cost, terminated, _trunc, info = env.step(np.asarray(policy(obs, w), dtype=np.float32))
+        alive &= ~np.asarray(terminated, dtype=bool)
+        if t >= settle:
+            # velocities of the state the step ended in; a robot that fell this step is already reset: skip it
+            lin, ang = base_lin_vel(env.qpos, env.qvel), base_ang_vel(env.qvel)
+            vel_sum[alive] += np.stack([lin[:, 0], lin[:, 1], ang[:, 2]], axis=1)[alive]
+            power_sum[alive] += np.asarray(info["power"], dtype=np.float64)[alive]
+            counted += alive
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {"velocity": vel_sum / counted[:, None], "power": power_sum / counted, "fell": ~alive}
+
+
+def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: dict[str, np.ndarray], mass: float,
+              config: TrackingConfig, dt: float, horizon: int, settle: int) -> dict[str, Any]:
+    velocity, power, fell = stats["velocity"], stats["power"], stats["fell"]  # [P, C, R, 3], [P, C, R], [P, C, R]
+    with warnings.catch_warnings():
+        # a command whose every robot fell before the window has no velocity: NaN, never a pass
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean_v, mean_p = np.nanmean(velocity, axis=2), np.nanmean(power, axis=2)
+    all_down = ~np.isfinite(mean_p)
+    error = np.abs(mean_v - commands[None])
+    speed = np.hypot(mean_v[..., 0], mean_v[..., 1])
+    planar = np.hypot(commands[:, 0], commands[:, 1]) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cot = np.where(planar[None], mean_p / (mass * GRAVITY * speed), np.nan)
+    points = []
+    for p, w in enumerate(preferences):
+        cmds = []
+        for c, (name, cmd) in enumerate(rows):
+            cmds.append({
+                "name": name, "command": list(cmd), "achieved": _floats(mean_v[p, c]),
+                "error": _floats(error[p, c]), "fell": float(fell[p, c].mean()), "power_w": _float(mean_p[p, c]),
+                "cot": _float(cot[p, c]),
+            })
+        walking = planar & ~all_down[p]
+        points.append({
+            "preference": [float(x) for x in w], "commands": cmds,
+            "max_lin_error": _float(np.max(error[p, :, :2])) if np.isfinite(error[p, :, :2]).all() else None,
+            "max_yaw_error": _float(np.max(error[p, :, 2])) if np.isfinite(error[p, :, 2]).all() else None,
+            "fell": float(fell[p].mean()),
+            "mean_power_w": _float(np.mean(mean_p[p, walking])) if walking.any() else None,
+        })
+    return {
+        "format": "legged-cmorl-tracking/1", "config": asdict(config), "control_dt": dt, "horizon_steps": horizon,
+        "settle_steps": settle, "robot_mass_kg": mass, "commands": [{"name": n, "command": list(c)} for n, c in rows],
+        "points": points,
+    }
+
+
+def _float(x: Any) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _floats(xs: np.ndarray) -> list[float | None]:
+    return [_float(x) for x in xs]
+
+
+def format_tracking(doc: dict[str, Any]) -> str:
+    """A table a person reads at a glance: per preference, the achieved (vx, vy, yaw) of every command."""
+    names = [c["name"] for c in doc["commands"]]
+    lines = []
+    for point in doc["points"]:
+        w = ", ".join(f"{x:.2f}" for x in point["preference"])
+        err = point["max_lin_error"]
+        yaw = point["max_yaw_error"]
+        power = point["mean_power_w"]
+        lines.append(f"w = ({w}): max error {_fmt(err)} m/s, {_fmt(yaw)} rad/s; fell {point['fell']:.0%}; "
+                     f"walking power {_fmt(power, '.0f')} W")
+        for name, row in zip(names, point["commands"]):
+            got = ", ".join(_fmt(v) for v in row["achieved"])
+            cmd = ", ".join(f"{v:.2f}" for v in row["command"])
+            lines.append(f"    {name:<28} cmd ({cmd})  got ({got})  fell {row['fell']:.0%}  "
+                         f"P {_fmt(row['power_w'], '.0f')} W  CoT {_fmt(row['cot'])}")
+    return "\n".join(lines)
+
+
+def format_tracking_summary(doc: dict[str, Any]) -> str:
+    """One line per preference: worst errors, falls, the forward commands' achieved speed, walking power."""
+    forward = [i for i, c in enumerate(doc["commands"]) if c["command"][0] > 0 and not any(c["command"][1:])]
+    lines = []
+    for point in doc["points"]:
+        w = ", ".join(f"{x:.2f}" for x in point["preference"])
+        speeds = " ".join(f"{point['commands'][i]['command'][0]:.2f}->{_fmt(point['commands'][i]['achieved'][0])}"
+                          for i in forward)
+        cot = [point["commands"][i]["cot"] for i in forward]
+        lines.append(f"w = ({w})  max error {_fmt(point['max_lin_error'])} m/s {_fmt(point['max_yaw_error'])} rad/s"
+                     f"  fell {point['fell']:.0%}  forward {speeds}  power {_fmt(point['mean_power_w'], '.0f')} W"
+                     f"  CoT {' '.join(_fmt(c) for c in cot)}")
+    return "\n".join(lines)
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)

@@ -1,0 +1,110 @@
+"""The tracking evaluation measures what a user sees: achieved base-frame velocity, falls, power, CoT."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from legged_cmorl.envs import make, terms
+from legged_cmorl.evaluate.tracking import (
+    TrackingConfig,
+    evaluate_tracking,
+    format_tracking_summary,
+    robot_mass,
+    task_tracking_commands,
+    tracking_commands,
+)
+
+
+def _make(task: str):
+    def make_env(num_envs: int, seed: int = 0, **overrides):
+        return make(task, num_envs=num_envs, seed=seed, **overrides)
+
+    return make_env
+
+
+def _steering_policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """A fixed function of (obs, w) that differs per command and preference, so a swapped row would show."""
+    a = np.zeros((obs.shape[0], 12), dtype=np.float32)
+    a[:, 1] = 0.15 * obs[:, 6] * w[:, 0]  # thigh offsets driven by the commanded vx (obs scale 2) and w
+    a[:, 4] = -0.3 * obs[:, 7]
+    a[:, 7] = 0.2 * w[:, 1]
+    return a
+
+
+def test_command_grid_covers_every_axis_both_ways_and_skips_empty_ranges():
+    quad = dict(tracking_commands((-0.5, 1.5), (-0.3, 0.3), (-0.5, 0.5)))
+    assert quad["stand"] == (0.0, 0.0, 0.0)
+    assert [quad[f"forward {v}"] for v in ("0.50", "1.00", "1.50")] == [(0.5, 0, 0), (1.0, 0, 0), (1.5, 0, 0)]
+    assert quad["backward -0.50"] == (-0.5, 0, 0) and quad["backward -0.25"] == (-0.25, 0, 0)
+    assert quad["lateral left 0.30"] == (0, 0.3, 0) and quad["lateral right -0.30"] == (0, -0.3, 0)
+    assert quad["yaw left 0.50"] == (0, 0, 0.5) and quad["yaw right -0.50"] == (0, 0, -0.5)
+    assert quad["forward 0.50 + yaw 0.50"] == (0.5, 0, 0.5)
+    biped = tracking_commands((-0.5, 1.0), (0.0, 0.0), (-0.5, 0.5))
+    assert not any("lateral" in name for name, _ in biped)
+    assert all(c[1] == 0 for _, c in biped)
+    # an env's grid comes from the ranges it samples from: the task config's override wins over the robot's
+    env = make("quadruped", num_envs=1, lin_vel_x=[0.0, 0.9])
+    names = [name for name, _ in task_tracking_commands(env)]
+    assert "forward 0.90" in names and not any(n.startswith("backward") for n in names)
+
+
+def test_rows_match_single_env_rollouts_measured_by_hand():
+    """Each (w, command) row equals a one-robot rollout of that pair, measured here step by step."""
+    preferences = np.array([[1.0, 0.0], [0.3, 0.7]], dtype=np.float32)
+    config = TrackingConfig(horizon_s=1.0, settle_s=0.4, robots=1)
+    doc = evaluate_tracking(_steering_policy, _make("quadruped"), preferences, config)
+    names = [c["name"] for c in doc["commands"]]
+    mass = robot_mass(make("quadruped", num_envs=1))
+    for p, c in ((0, names.index("forward 1.50")), (1, names.index("lateral right -0.30"))):
+        env = make("quadruped", num_envs=1, resample_commands=False, randomize=False)
+        env.reset()
+        env.set_commands(np.asarray(doc["commands"][c]["command"]))
+        obs = env.observe()
+        vel, power = [], []
+        for t in range(doc["horizon_steps"]):
+            obs, _, _, terminated, _, info = env.step(_steering_policy(obs, preferences[p:p + 1]))
+            assert not terminated.any()
+            if t >= doc["settle_steps"]:
+                lin = terms.base_lin_vel(env.qpos, env.qvel)[0]
+                vel.append([lin[0], lin[1], env.qvel[0, 5]])
+                power.append(float(info["power"][0]))
+        row = doc["points"][p]["commands"][c]
+        np.testing.assert_allclose(row["achieved"], np.mean(vel, axis=0), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(row["error"], np.abs(np.mean(vel, axis=0) - row["command"]), atol=1e-7)
+        assert row["power_w"] == pytest.approx(np.mean(power), rel=1e-9)
+        speed = np.hypot(*np.mean(vel, axis=0)[:2])
+        assert row["cot"] == pytest.approx(np.mean(power) / (mass * 9.81 * speed), rel=1e-9)
+        assert row["fell"] == 0.0
+    # a robot standing at the default pose achieves ~0: its error is the command itself
+    still = evaluate_tracking(lambda o, w: np.zeros((len(o), 12), np.float32), _make("quadruped"), preferences[:1],
+                              config)
+    for row in still["points"][0]["commands"]:
+        np.testing.assert_allclose(row["error"], np.abs(row["command"]), atol=0.03)
+    assert still["points"][0]["max_lin_error"] == pytest.approx(1.5, abs=0.03)
+    assert "forward 0.50->" in format_tracking_summary(still)
+
+
+def test_a_robot_that_falls_is_counted_and_never_passes():
+    """Joint targets at the limits fold the legs: every robot falls, no velocity is reported for a row whose robots
+    all fell before the measurement window, and the point's worst error is None (never a pass)."""
+    collapse = lambda o, w: np.tile(np.array([0.0, 10.0, 10.0] * 4, np.float32), (len(o), 1))  # noqa: E731
+    doc = evaluate_tracking(collapse, _make("quadruped"), np.array([[1.0, 0.0]]),
+                            TrackingConfig(horizon_s=3.0, settle_s=2.0, robots=2))
+    point = doc["points"][0]
+    assert point["fell"] == 1.0
+    assert all(row["fell"] == 1.0 for row in point["commands"])
+    assert point["max_lin_error"] is None and point["mean_power_w"] is None
+    assert all(row["achieved"] == [None, None, None] for row in point["commands"])
+
+
+def test_randomized_tracking_pushes_and_differs_per_robot():
+    zero = lambda o, w: np.zeros((len(o), 12), np.float32)  # noqa: E731
+    config = TrackingConfig(horizon_s=1.2, settle_s=0.2, robots=3, randomize=True, push_interval_s=0.5)
+    doc = evaluate_tracking(zero, _make("quadruped"), np.array([[1.0, 0.0]]), config)
+    assert doc["config"]["randomize"] is True
+    # pushes (0.5 m/s kicks) move a standing robot: its stand row is no longer at rest
+    stand = doc["points"][0]["commands"][0]
+    assert max(abs(v) for v in stand["achieved"][:2]) > 0.01
+    with pytest.raises(ValueError, match="settle_s"):
+        TrackingConfig(horizon_s=1.0, settle_s=1.0).validate()
