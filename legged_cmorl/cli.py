@@ -28,6 +28,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "env": ("legged_cmorl.bench.env", "batched env steps/s against the raw mujoco.rollout limit"),
     "qp": ("legged_cmorl.bench.qp", "dual QP solve time of the CoMOGA aggregation"),
     "update": ("legged_cmorl.bench.update", "CoMOGA iteration time split, against stock rsl_rl PPO"),
+    "learnability": ("legged_cmorl.bench.learnability", "stock rsl_rl PPO on velocity tracking alone: does it track?"),
     "learn": ("legged_cmorl.bench.learn", "train every method on the same budget and compare fronts"),
     "export": ("legged_cmorl.bench.export", "onnxruntime vs torch inference latency"),
     "explore": ("legged_cmorl.bench.explore", "explorer live-loop and headless render rates"),

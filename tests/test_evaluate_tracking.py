@@ -13,6 +13,7 @@ from legged_cmorl.evaluate.tracking import (
     robot_mass,
     task_tracking_commands,
     tracking_commands,
+    tracking_summary,
 )
 
 
@@ -108,3 +109,24 @@ def test_randomized_tracking_pushes_and_differs_per_robot():
     assert max(abs(v) for v in stand["achieved"][:2]) > 0.01
     with pytest.raises(ValueError, match="settle_s"):
         TrackingConfig(horizon_s=1.0, settle_s=1.0).validate()
+
+
+def test_summary_states_the_targets_figures():
+    def row(cmd, got, cot, fell=0.0):
+        return {"command": cmd, "achieved": got, "cot": cot, "fell": fell}
+
+    commands = [{"name": n, "command": c} for n, c in (("stand", [0, 0, 0]), ("f0.5", [0.5, 0, 0]),
+                                                      ("f1.0", [1.0, 0, 0]), ("f0.25", [0.25, 0, 0]))]
+    speed = {"max_lin_error": 0.05, "max_yaw_error": 0.1, "fell": 0.0,
+             "commands": [row([0, 0, 0], [0, 0, 0], None), row([0.5, 0, 0], [0.5, 0, 0], 1.0),
+                          row([1.0, 0, 0], [0.98, 0, 0], 0.8), row([0.25, 0, 0], [0.0, 0, 0], 9.0)]}
+    energy = {"max_lin_error": 0.3, "max_yaw_error": 0.2, "fell": 0.25,
+              "commands": [row([0, 0, 0], [0, 0, 0], None), row([0.5, 0, 0], [0.4, 0, 0], 0.6),
+                           row([1.0, 0, 0], [0.9, 0, 0], 0.7), row([0.25, 0, 0], [0.0, 0, 0], 9.0)]}
+    s = tracking_summary({"commands": commands, "points": [speed, energy]})
+    assert s["speed_end_max_lin_error"] == 0.05 and s["speed_end_fell"] == 0.0
+    assert s["walk_ratio"] == pytest.approx(0.8) and s["energy_end_ratio"] == pytest.approx(0.8)  # 0.25 is below 0.5
+    assert s["cot_ratio"] == pytest.approx(max(0.6 / 1.0, 0.7 / 0.8))
+    assert s["max_fell"] == 0.25
+    energy["commands"][2]["achieved"] = [None, None, None]
+    assert tracking_summary({"commands": commands, "points": [speed, energy]})["energy_end_ratio"] is None

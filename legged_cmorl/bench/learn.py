@@ -39,8 +39,11 @@ from legged_cmorl.io import atomic_write_text
 
 ALGOS = ("comoga", "ls", "lag", "cagrad-lag", "ppo-lag")
 BASELINE = "ppo-lag"
+# the tracking evaluation's figures (`legged_cmorl.evaluate.tracking.tracking_summary`): what a user sees
+TRACKING = ("speed_end_max_lin_error", "speed_end_max_yaw_error", "walk_ratio", "energy_end_ratio", "cot_ratio",
+            "max_fell")
 METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "walking_worst_violation",
-           "feasible_fraction", "all_feasible", "fall_rate", "wall_time_s")
+           "feasible_fraction", "all_feasible", "fall_rate", "wall_time_s") + TRACKING
 
 
 def _algos(text: str) -> list[str]:
@@ -272,6 +275,8 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
     import contextlib
 
     from legged_cmorl.evaluate import RolloutConfig, evaluate, write_outputs
+    from legged_cmorl.evaluate.evaluation import evaluate_tracking_grid, write_tracking
+    from legged_cmorl.evaluate.tracking import tracking_summary
 
     with contextlib.redirect_stdout(sys.stderr):
         subject = _subject(run_dir)
@@ -279,6 +284,8 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
         start = time.perf_counter()
         report = evaluate(subject, grid=grid, config=config)
         write_outputs(report, run_dir / "eval")
+        tracking = evaluate_tracking_grid(subject, grid=grid)
+        write_tracking(tracking, run_dir / "eval")
     m = report["metrics"]
     worst = worst_violation(report)
     return {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
@@ -289,6 +296,7 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
             # the worst case over the grid holds every threshold (1.0) or not (0.0); its mean is the seeds' share
             "all_feasible": float(worst == 0.0),
             "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
+            **tracking_summary(tracking),
             "eval_wall_s": time.perf_counter() - start, "report": report}
 
 
@@ -344,8 +352,9 @@ def markdown_table(doc: dict[str, Any]) -> str:
              f"({doc['iterations']} iterations of {doc['num_envs']} envs x {doc['steps_per_env']} steps), "
              f"seeds {doc['seeds']}", "",
              "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | walking only ↓ | feasible | "
-             "seeds feasible everywhere | train wall time (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "seeds feasible everywhere | speed end error m/s ↓ | speed end yaw error ↓ | walk ratio ↑ | "
+             "energy end ratio ↑ | CoT energy / speed end ↓ | tracking falls ↓ | train wall time (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in doc["methods"].items():
         mean, std = m["mean"], m["std"]
         status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
@@ -358,12 +367,17 @@ def markdown_table(doc: dict[str, Any]) -> str:
                      f"{_cell(mean['walking_worst_violation'], std['walking_worst_violation'])} | "
                      f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
                      f"{_seed_count(m)} | "
-                     f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
+                     + "".join(f"{_cell(mean[key], std[key], 2)} | " for key in TRACKING)
+                     + f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
     e = doc["eval"]
     lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} walking episodes per preference and a stand episode "
               f"at the task's share of stand commands, {e['horizon_s']} s horizon; mean ± sample std over the seeds "
               f"that finished. Worst violation: max over grid points and constraints of cost - threshold per step "
-              f"(0: all feasible); walking only: the same on the walking commands alone."]
+              f"(0: all feasible); walking only: the same on the walking commands alone. Tracking "
+              f"(`legged-cmorl eval`'s tracking.json: the task's command grid, no randomisation): the speed end's "
+              f"worst per-axis error; the least achieved / commanded speed on forward commands >= 0.5 m/s over "
+              f"every preference (walk ratio) and at the energy end alone; the energy end's cost of transport over "
+              f"the speed end's on those commands; the largest share of robots falling at any preference."]
     moved = {algo: items for algo, items in doc.get("settings", {}).items() if items}
     own = doc.get("task_defaults") or {}
     settings = "Settings: every method at its defaults"

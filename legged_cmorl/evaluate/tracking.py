@@ -197,6 +197,39 @@ def _floats(xs: np.ndarray) -> list[float | None]:
     return [_float(x) for x in xs]
 
 
+def tracking_summary(doc: dict[str, Any], min_forward: float = 0.5) -> dict[str, Any]:
+    """The figures the locomotion targets are stated in, from a tracking document whose first point is the first
+    objective's end (w = (1, 0, ...)) and whose last is the last objective's end (the grid's order).
+
+    speed_end_*: worst errors and falls at the first point; walk_ratio: the least achieved / commanded vx over every
+    point and every forward command of at least `min_forward` m/s (does every preference walk?); energy_end_ratio:
+    the same at the last point alone; cot_ratio: the largest CoT of the last point over the first's on those
+    commands; max_fell: the largest fall share of any point. None where a robot fell before it was measured.
+    """
+    points = doc["points"]
+    forward = [i for i, c in enumerate(doc["commands"])
+               if c["command"][0] >= min_forward and not any(c["command"][1:])]
+
+    def ratios(point: dict[str, Any]) -> list[float | None]:
+        out = []
+        for i in forward:
+            got = point["commands"][i]["achieved"][0]
+            out.append(None if got is None else got / point["commands"][i]["command"][0])
+        return out
+
+    every = [r for p in points for r in ratios(p)]
+    first, last = points[0], points[-1]
+    cot = [(last["commands"][i]["cot"], first["commands"][i]["cot"]) for i in forward]
+    return {
+        "speed_end_max_lin_error": first["max_lin_error"], "speed_end_max_yaw_error": first["max_yaw_error"],
+        "speed_end_fell": first["fell"],
+        "walk_ratio": None if not every or None in every else min(every),
+        "energy_end_ratio": None if None in ratios(last) or not forward else min(ratios(last)),
+        "cot_ratio": None if any(a is None or b is None for a, b in cot) or not cot else max(a / b for a, b in cot),
+        "max_fell": max(p["fell"] for p in points),
+    }
+
+
 def format_tracking(doc: dict[str, Any]) -> str:
     """A table a person reads at a glance: per preference, the achieved (vx, vy, yaw) of every command."""
     names = [c["name"] for c in doc["commands"]]
