@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from legged_cmorl.algo.modules import NetworkConfig, UniversalActor, build_actor
-from legged_cmorl.checkpoint import CheckpointError, load_checkpoint
+from legged_cmorl.checkpoint import CheckpointError, check_finite_weights, load_checkpoint
 
 
 def validate_preference(preference: np.ndarray, num_objectives: int, atol: float = 1e-4) -> np.ndarray:
@@ -59,6 +59,8 @@ class TrainedPolicy:
 
 
 def actor_from_checkpoint(payload: dict[str, Any]) -> UniversalActor:
+    """The checkpoint's actor in eval mode; CheckpointError for weights that do not fit its network or are not finite."""
+    check_finite_weights(payload["actor"], f"{payload.get('_path', 'checkpoint')}: actor")
     config = NetworkConfig(**payload["network"])
     actor = build_actor(payload["obs_dim"], payload["num_objectives"], payload["action_dim"], config)
     try:

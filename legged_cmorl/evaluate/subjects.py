@@ -16,7 +16,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 import torch
 
-from legged_cmorl.checkpoint import CheckpointError, resolve_checkpoint
+from legged_cmorl.checkpoint import CheckpointError, check_finite_weights, resolve_checkpoint, safe_torch_load
 
 
 class PreferencePolicy(Protocol):
@@ -126,16 +126,15 @@ def subject_from_rsl_rl(
     path = Path(checkpoint)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such rsl_rl checkpoint file")
+    loaded = safe_torch_load(path)
+    if not isinstance(loaded, dict) or not isinstance(loaded.get("actor_state_dict"), dict):
+        raise CheckpointError(f"{path}: expected an rsl_rl checkpoint with 'actor_state_dict'")
+    check_finite_weights(loaded["actor_state_dict"], f"{path}: actor_state_dict")
     overrides = dict(task_overrides or {})
     env = make(task, num_envs=1, **overrides)
     runner = OnPolicyRunner(RslRlVecEnv(env), copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     try:
-        loaded = torch.load(path, map_location="cpu", weights_only=False)
-        if not isinstance(loaded, dict) or "actor_state_dict" not in loaded:
-            raise CheckpointError(f"{path}: expected an rsl_rl checkpoint with 'actor_state_dict'")
         runner.alg.load(loaded, {"actor": True}, strict=True)
-    except CheckpointError:
-        raise
     except Exception as exc:  # torch raises several types for garbage files and mismatched shapes
         raise CheckpointError(f"{path}: not loadable as this rsl_rl actor ({type(exc).__name__}: {exc})") from exc
     model = runner.get_inference_policy()

@@ -2,7 +2,7 @@
 
 Order of work, chosen so that a failure at any step leaves DIR exactly as it was:
 
-1. load and validate the checkpoint (CheckpointError names the file and the problem), refuse non-finite weights;
+1. load and validate the checkpoint (CheckpointError names the file and the problem; non-finite weights included);
 2. make the task's env once (1 env) to read what only the env knows: observation layout, dt, thresholds;
 3. write the three files into a fresh temporary folder beside DIR (same filesystem, so renames are atomic);
 4. verify them there: `onnx.checker` (full check), and onnxruntime and TorchScript outputs against
@@ -44,13 +44,6 @@ class ExportResult:
     source: str  # the checkpoint file exported
     max_abs_diff: dict[str, float]  # "onnx" / "torchscript" -> worst difference to TrainedPolicy.act
     policy_json: dict[str, Any]
-
-
-def _check_finite(policy: TrainedPolicy) -> None:
-    for name, tensor in policy.actor.state_dict().items():
-        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-            raise CheckpointError(f"{policy.meta['_path']}: actor.{name} holds NaN/inf values; refusing to export a "
-                                  f"corrupt policy")
 
 
 def _make_env(policy: TrainedPolicy):
@@ -123,8 +116,7 @@ def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
     """Export the run folder / checkpoint `source` (None: the policy shipped for `task`, default quadruped) into
     `out_dir`. With both given, the checkpoint must be of `task`."""
     source = shipped_policy_dir(task or "quadruped") if source is None else source
-    policy = load_policy(source, expect_task=task)
-    _check_finite(policy)
+    policy = load_policy(source, expect_task=task)  # refuses non-finite weights
     env = _make_env(policy)
     doc = build_policy_json(policy.meta, env)
     robot = env.robot
