@@ -153,8 +153,9 @@ def test_binds_loopback_unless_asked(app):
 def test_startup_errors_name_the_problem(capsys, tmp_path, run_dir):
     rc, err = _main(capsys, str(tmp_path / "missing"))
     assert rc == 2 and "no such run folder or checkpoint file" in err
-    rc, err = _main(capsys, str(run_dir), "--record-seconds", "0")
-    assert rc == 2 and "--record-seconds: expected a positive number" in err
+    with pytest.raises(SystemExit):
+        _main(capsys, str(run_dir), "--record-seconds", "0")
+    assert "argument --record-seconds: expected a finite number in (0.0, inf]" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     rc, err = _main(capsys, str(tmp_path / "empty"))
     assert rc == 2 and "not a run folder" in err

@@ -10,6 +10,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: the side view renders headlessly
 
+from legged_cmorl.argtypes import port, positive_float, seed  # noqa: E402 (stdlib only: mujoco is not imported)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("runs", nargs="*", metavar="RUN_DIR",
@@ -18,26 +20,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default 127.0.0.1, this machine only; 0.0.0.0 shares the session "
                              "on the network, with no authentication)")
-    parser.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 picks a free one)")
+    parser.add_argument("--port", type=port, default=8080, help="port (default 8080; 0 picks a free one)")
     parser.add_argument("--task", default=None,
                         help="without RUN_DIR: whose shipped policy to load (default quadruped); with RUN_DIRs: "
                              "refuse runs of another task")
     parser.add_argument("--robots", type=int, default=1, choices=(1, 2, 3), help="robots side by side at start")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument("--record-dir", type=Path, default=Path("recordings"),
                         help="where 'Save recording' writes videos (default ./recordings)")
-    parser.add_argument("--record-seconds", type=float, default=10.0, help="longest recording kept (s)")
-    parser.add_argument("--render-hz", type=float, default=10.0, help="rate of the server-rendered side view")
+    parser.add_argument("--record-seconds", type=positive_float, default=10.0, help="longest recording kept (s)")
+    parser.add_argument("--render-hz", type=positive_float, default=10.0, help="rate of the server-rendered side view")
 
 
 def main(args: argparse.Namespace) -> int:
     from apps.explorer.runs import ExplorerError, load_run, load_runs
-
-    for name in ("record_seconds", "render_hz"):
-        if not getattr(args, name) > 0:
-            print(f"legged-cmorl explore: --{name.replace('_', '-')}: expected a positive number, got "
-                  f"{getattr(args, name)}", file=sys.stderr)
-            return 2
 
     try:
         from legged_cmorl.envs import list_tasks

@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from legged_cmorl.algo.modules import NetworkConfig
-from legged_cmorl.runner.config import ConfigError, RunConfig, apply_dotted_overrides, fill_sections
+from legged_cmorl.runner.config import (ConfigError, RunConfig, apply_dotted_overrides, check_settings, fill_sections,
+                                        network_checks, run_checks)
 
 
 # One error type for every config: the baselines take `--set` exactly as the CoMOGA trainer does.
@@ -63,14 +64,10 @@ def apply_overrides(config: PpoLagConfig, overrides: list[str]) -> PpoLagConfig:
 
 
 def validate(config: PpoLagConfig) -> None:
-    run, p, net = config.run, config.ppo_lag, config.network
-    checks = [
-        (run.algo == "ppo-lag", "run.algo", "'ppo-lag'", run.algo),
-        (run.num_envs >= 1, "run.num_envs", "an integer >= 1", run.num_envs),
+    """Every number finite and each setting in its range (the run and network checks are the trainer's own)."""
+    run, p = config.run, config.ppo_lag
+    checks = [(run.algo == "ppo-lag", "run.algo", "'ppo-lag'", run.algo)] + run_checks(run) + [
         (run.iterations >= 1, "run.iterations", "an integer >= 1", run.iterations),
-        (run.steps_per_env >= 1, "run.steps_per_env", "an integer >= 1", run.steps_per_env),
-        (run.save_interval >= 1, "run.save_interval", "an integer >= 1", run.save_interval),
-        (run.torch_threads >= 1, "run.torch_threads", "an integer >= 1", run.torch_threads),
         (0.0 < p.gamma < 1.0, "ppo_lag.gamma", "a number in (0, 1)", p.gamma),
         (0.0 <= p.lam <= 1.0, "ppo_lag.lam", "a number in [0, 1]", p.lam),
         (p.learning_rate > 0, "ppo_lag.learning_rate", "a number > 0", p.learning_rate),
@@ -78,22 +75,18 @@ def validate(config: PpoLagConfig) -> None:
         (1 <= p.num_mini_batches <= run.num_envs * run.steps_per_env, "ppo_lag.num_mini_batches",
          "an integer in [1, num_envs * steps_per_env]", p.num_mini_batches),
         (p.clip_param > 0, "ppo_lag.clip_param", "a number > 0", p.clip_param),
+        (p.value_loss_coef >= 0, "ppo_lag.value_loss_coef", "a number >= 0", p.value_loss_coef),
         (p.entropy_coef >= 0, "ppo_lag.entropy_coef", "a number >= 0", p.entropy_coef),
+        (p.desired_kl > 0, "ppo_lag.desired_kl", "a number > 0", p.desired_kl),
         (p.schedule in ("adaptive", "fixed"), "ppo_lag.schedule", "'adaptive' or 'fixed'", p.schedule),
+        (p.max_grad_norm > 0, "ppo_lag.max_grad_norm", "a number > 0", p.max_grad_norm),
         (p.dirichlet_alpha > 0, "ppo_lag.dirichlet_alpha", "a number > 0", p.dirichlet_alpha),
         (p.multiplier_lr > 0, "ppo_lag.multiplier_lr", "a number > 0", p.multiplier_lr),
         (p.multiplier_init >= 0, "ppo_lag.multiplier_init", "a number >= 0", p.multiplier_init),
         (p.fall_cost >= 0, "ppo_lag.fall_cost", "a number >= 0", p.fall_cost),
         (0.0 <= p.cost_margin < 1.0, "ppo_lag.cost_margin", "a share in [0, 1)", p.cost_margin),
-        (net.activation in ("elu", "tanh", "relu", "silu"), "network.activation", "elu, tanh, relu or silu",
-         net.activation),
-        (net.init_std > 0, "network.init_std", "a number > 0", net.init_std),
-        (all(isinstance(h, int) and h >= 1 for h in net.actor_hidden + net.critic_hidden),
-         "network.actor_hidden/critic_hidden", "lists of integers >= 1", (net.actor_hidden, net.critic_hidden)),
-    ]
-    for ok, name, expected, got in checks:
-        if not ok:
-            raise ConfigError(f"{name}: expected {expected}, got {got!r}")
+    ] + network_checks(config.network)
+    check_settings(config, checks)
 
 
 def rsl_rl_train_cfg(config: PpoLagConfig) -> dict[str, Any]:

@@ -10,20 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from legged_cmorl.argtypes import int_in_range, seed
 from legged_cmorl.checkpoint import CheckpointError
-
-
-def _int_at_least(minimum: int, what: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer {what}, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum} ({what}), got {value}")
-        return value
-
-    return parse
 
 
 def _command(text: str) -> list[float]:
@@ -38,14 +26,14 @@ def _command(text: str) -> list[float]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (its checkpoints/latest.pt) or a .pt file")
-    parser.add_argument("--grid", type=_int_at_least(2, "points per simplex edge"), default=None,
+    parser.add_argument("--grid", type=int_in_range(2), default=None,
                         help="preference points per simplex edge (2 objectives: K points; 3: K(K+1)/2); "
                              "default 11 for 2 objectives, 6 for 3")
-    parser.add_argument("--episodes", type=_int_at_least(1, "episodes per preference"), default=4,
+    parser.add_argument("--episodes", type=int_in_range(1), default=4,
                         help="walking episodes per preference, one fixed command each (default 4); a stand episode "
                              "is added at --stand-share")
     parser.add_argument("--horizon", type=float, default=10.0, help="seconds per episode (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the env batch and the command set")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the env batch and the command set")
     parser.add_argument("--gamma", type=float, default=None,
                         help="discount of the reported discounted returns (default: the run's, else 0.99)")
     parser.add_argument("--command", type=_command, action="append", default=None, metavar="VX,VY,YAW",
@@ -53,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stand-share", type=float, default=None, metavar="S",
                         help="weight of the stand-command episode added to the sampled commands (default: the "
                              "task's share of stand commands, 0.1; 0: walking commands only)")
-    parser.add_argument("--max-envs", type=_int_at_least(1, "envs per batch"), default=1024,
+    parser.add_argument("--max-envs", type=int_in_range(1), default=1024,
                         help="envs per batch; bigger grids run in chunks (default 1024)")
     parser.add_argument("--domain-randomization", action="store_true",
                         help="evaluate with the task's domain randomisation on (off by default)")

@@ -9,6 +9,7 @@ import sys
 # Idle OpenMP workers sleep instead of spinning: the physics thread pool shares the same cores (set before torch loads).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from legged_cmorl.argtypes import int_in_range, seed
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides
 
@@ -17,11 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
     parser.add_argument("--algo", default=None,
                         help="comoga (default) or a baseline: ls, lag, cagrad-lag (this trainer), ppo-lag (rsl_rl)")
-    parser.add_argument("--iterations", type=int, default=None,
+    parser.add_argument("--iterations", type=int_in_range(0), default=None,
                         help="total training iterations (also on --resume); default the task's (350; the biped 500, "
                              "legged_cmorl/runner/task_defaults.py)")
-    parser.add_argument("--num-envs", type=int, default=None, help="parallel environments")
-    parser.add_argument("--seed", type=int, default=None, help="random seed")
+    parser.add_argument("--num-envs", type=int_in_range(1), default=None, help="parallel environments")
+    parser.add_argument("--seed", type=seed, default=None, help="random seed, in [0, 2^32 - 1]")
     parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")
     parser.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR exactly")
     parser.add_argument("--force", action="store_true", help="replace a run already in --run-dir")

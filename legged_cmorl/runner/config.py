@@ -7,13 +7,15 @@ Flat sections (no inheritance) so that a dotted key such as ``comoga.max_kl`` na
 from __future__ import annotations
 
 import json
+import math
 import typing
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any, Callable
 
 import numpy as np
 
-from legged_cmorl.algo.modules import CRITIC_TRUNKS, NetworkConfig
+from legged_cmorl.algo.modules import ACTIVATIONS, CRITIC_TRUNKS, NetworkConfig
+from legged_cmorl.argtypes import SEED_MAX
 
 
 @dataclass
@@ -194,7 +196,7 @@ def _coerce(value: Any, kind: Any, name: str) -> Any:
                 raise ValueError(value)
             (item,) = typing.get_args(kind) or (Any,)
             return [_coerce(v, item, name) if item is not Any else v for v in value]
-    except (ValueError, TypeError, json.JSONDecodeError):
+    except (ValueError, TypeError, OverflowError, json.JSONDecodeError):
         pass
     else:
         return value
@@ -279,19 +281,72 @@ def _parse_scalar(value: str) -> Any:
         return value
 
 
-def validate(config: TrainConfig) -> None:
-    """Range checks that would otherwise fail deep inside training."""
-    run, c = config.run, config.comoga
-    checks = [
+def non_finite_setting(config: Any) -> tuple[str, Any] | None:
+    """The first `section.key` (with `[i]` / `.name` inside lists and dicts) holding a NaN or infinite number, and
+    that value; None when every number of the config is finite."""
+    def walk(value: Any, name: str) -> tuple[str, Any] | None:
+        if isinstance(value, float) and not math.isfinite(value):
+            return name, value
+        items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+        for key, item in items:
+            found = walk(item, f"{name}[{key}]" if isinstance(key, int) else f"{name}.{key}")
+            if found is not None:
+                return found
+        return None
+
+    for section, values in asdict(config).items():
+        for key, value in values.items():
+            found = walk(value, f"{section}.{key}")
+            if found is not None:
+                return found
+    return None
+
+
+def check_settings(config: Any, checks: list[tuple[bool, str, str, Any]]) -> None:
+    """Refuse the first non-finite number of `config`, then the first failed `(ok, name, expected, got)` check."""
+    found = non_finite_setting(config)
+    if found is not None:
+        raise ConfigError(f"{found[0]}: expected a finite number, got {found[1]!r}")
+    for ok, name, expected, got in checks:
+        if not ok:
+            raise ConfigError(f"{name}: expected {expected}, got {got!r}")
+
+
+def run_checks(run: RunConfig) -> list[tuple[bool, str, str, Any]]:
+    """The range checks of the run section every trainer shares (its algo aside)."""
+    return [
         (run.num_envs >= 1, "run.num_envs", "an integer >= 1", run.num_envs),
+        (0 <= run.seed <= SEED_MAX, "run.seed", f"an integer in [0, {SEED_MAX}]", run.seed),
         (run.iterations >= 0, "run.iterations", "an integer >= 0", run.iterations),
         (run.steps_per_env >= 1, "run.steps_per_env", "an integer >= 1", run.steps_per_env),
         (run.save_interval >= 1, "run.save_interval", "an integer >= 1", run.save_interval),
         (run.torch_threads >= 1, "run.torch_threads", "an integer >= 1", run.torch_threads),
+    ]
+
+
+def network_checks(net: NetworkConfig) -> list[tuple[bool, str, str, Any]]:
+    """The range checks of the network section every trainer shares."""
+    return [
+        (net.activation in ACTIVATIONS, "network.activation", f"one of {sorted(ACTIVATIONS)}", net.activation),
+        (net.init_std > 0, "network.init_std", "a number > 0", net.init_std),
+        (all(h >= 1 for h in net.actor_hidden), "network.actor_hidden", "a list of layer widths >= 1",
+         net.actor_hidden),
+        (all(h >= 1 for h in net.critic_hidden), "network.critic_hidden", "a list of layer widths >= 1",
+         net.critic_hidden),
+        (net.critic_trunk in CRITIC_TRUNKS, "network.critic_trunk", f"one of {list(CRITIC_TRUNKS)}",
+         net.critic_trunk),
+    ]
+
+
+def validate(config: TrainConfig) -> None:
+    """Every number finite, and each setting in its range: what would otherwise fail (or silently diverge) deep
+    inside training, after the run folder was written."""
+    run, c = config.run, config.comoga
+    checks = run_checks(run) + [
         (run.algo in ("comoga", "ls", "lag", "cagrad-lag"), "run.algo",
          "one of comoga, ls, lag, cagrad-lag (ppo-lag: `legged-cmorl train --algo ppo-lag`)", run.algo),
-        (c.multiplier_lr >= 0 and c.multiplier_init >= 0, "comoga.multiplier_lr/multiplier_init", "numbers >= 0",
-         (c.multiplier_lr, c.multiplier_init)),
+        (c.multiplier_lr >= 0, "comoga.multiplier_lr", "a number >= 0", c.multiplier_lr),
+        (c.multiplier_init >= 0, "comoga.multiplier_init", "a number >= 0", c.multiplier_init),
         (0.0 < c.gamma < 1.0, "comoga.gamma", "a number in (0, 1)", c.gamma),
         (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
         (c.fall_cost >= 0.0, "comoga.fall_cost", "a number >= 0", c.fall_cost),
@@ -313,16 +368,12 @@ def validate(config: TrainConfig) -> None:
         (c.distill_minibatches >= 1, "comoga.distill_minibatches", "an integer >= 1", c.distill_minibatches),
         (c.critic_epochs >= 0, "comoga.critic_epochs", "an integer >= 0", c.critic_epochs),
         (c.critic_minibatches >= 1, "comoga.critic_minibatches", "an integer >= 1", c.critic_minibatches),
-        (c.distill_lr > 0 and c.critic_lr > 0, "comoga.distill_lr/critic_lr", "numbers > 0",
-         (c.distill_lr, c.critic_lr)),
+        (c.distill_lr > 0, "comoga.distill_lr", "a number > 0", c.distill_lr),
+        (c.critic_lr > 0, "comoga.critic_lr", "a number > 0", c.critic_lr),
+        (c.max_grad_norm > 0, "comoga.max_grad_norm", "a number > 0", c.max_grad_norm),
         (c.min_std > 0, "comoga.min_std", "a number > 0", c.min_std),
-        (config.network.init_std > 0, "network.init_std", "a number > 0", config.network.init_std),
-        (config.network.critic_trunk in CRITIC_TRUNKS, "network.critic_trunk", f"one of {list(CRITIC_TRUNKS)}",
-         config.network.critic_trunk),
-    ]
-    for ok, name, expected, got in checks:
-        if not ok:
-            raise ConfigError(f"{name}: expected {expected}, got {got!r}")
+    ] + network_checks(config.network)
+    check_settings(config, checks)
 
 
 def load_config_file(path: Any) -> TrainConfig:
