@@ -131,3 +131,31 @@ def test_checkpoints_with_pickled_numpy_arrays_still_load(tmp_path, honest_run):
     commands = np.random.default_rng(0).normal(size=(4, 3))
     torch.save({**payload, "trainer_state": {"commands": commands}}, tmp_path / "old.pt")
     assert np.array_equal(load_checkpoint(tmp_path / "old.pt")["trainer_state"]["commands"], commands)
+
+
+# ---------------------------------------------------------------- run folders that do not hold together
+@pytest.mark.parametrize("command", [["eval", "{run}", "--grid", "2", "--episodes", "1", "--horizon", "0.1"],
+                                     ["explore", "{run}", "--port", "0"]])
+def test_eval_and_explore_refuse_a_run_folder_that_does_not_hold_together(tmp_path, honest_run, capsys, command):
+    def run_with(config_text: str | None, task: str = "quadruped", nan: bool = False) -> Path:
+        run = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        payload = load_checkpoint(write_untrained_run(run, task=task))
+        if nan:
+            payload.pop("_path")
+            payload["actor"]["mean_net.0.weight"][3, 1] = float("nan")
+            save_checkpoint(run / "checkpoints" / "latest.pt", payload)
+        if config_text is not None:
+            (run / "config.json").write_text(config_text)
+        return run
+
+    quadruped_config = json.dumps(TrainConfig().to_dict())
+    cases = [(run_with("{not json"), "config.json: not a valid run config"),
+             (run_with(json.dumps({"run": {"max_kl": 1}})), "config.json: not a valid run config"),
+             (run_with(quadruped_config, task="biped"), "the checkpoint is of 'biped' but the run folder's "
+                                                        "config.json trains 'quadruped'"),
+             (run_with(None, nan=True), "actor.mean_net.0.weight holds NaN/inf values")]
+    for run, message in cases:
+        assert main([a.format(run=run) for a in command]) == 2
+        err = capsys.readouterr().err
+        assert message in err, err
+        assert not (run / "eval").exists()

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from legged_cmorl.checkpoint import CheckpointError
+from legged_cmorl.checkpoint import CheckpointError, resolve_checkpoint
+from legged_cmorl.evaluate.subjects import checked_run_config
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 
@@ -102,6 +103,7 @@ def load_run(path: str | os.PathLike | None, known_tasks: list[str] | None = Non
     try:
         folder = shipped_policy_dir() if path is None else Path(path)
         policy = load_policy(folder)
+        checked_run_config(resolve_checkpoint(folder), policy.meta)
     except CheckpointError as exc:
         raise ExplorerError(str(exc)) from exc
     if known_tasks is not None and policy.task not in known_tasks:

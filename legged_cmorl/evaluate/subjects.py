@@ -11,12 +11,15 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
 import numpy as np
 import torch
 
 from legged_cmorl.checkpoint import CheckpointError, check_finite_weights, resolve_checkpoint, safe_torch_load
+
+if TYPE_CHECKING:
+    from legged_cmorl.runner.config import TrainConfig
 
 
 class PreferencePolicy(Protocol):
@@ -49,15 +52,25 @@ def run_dir_of(checkpoint: Path) -> Path:
     return parent.parent if parent.name == "checkpoints" else parent
 
 
-def training_gamma(run_dir: Path) -> float | None:
-    """The discount in RUN_DIR/config.json ("comoga": {"gamma"}), or None when there is no readable one."""
-    import json
+def checked_run_config(checkpoint: Path, meta: dict[str, Any]) -> TrainConfig | None:
+    """The `TrainConfig` of the run folder holding `checkpoint` (None when there is no config.json beside it).
 
-    try:
-        gamma = json.loads((run_dir / "config.json").read_text())["comoga"]["gamma"]
-    except (OSError, ValueError, KeyError, TypeError):
+    A config.json that is not a valid training config, or that trained another task than the checkpoint's, is a
+    CheckpointError: the folder is not what it claims, so nothing read from it can be trusted to belong together.
+    """
+    from legged_cmorl.runner.config import ConfigError, load_config_file
+
+    path = run_dir_of(checkpoint) / "config.json"
+    if not path.exists():
         return None
-    return float(gamma) if isinstance(gamma, (int, float)) and 0.0 < gamma <= 1.0 else None
+    try:
+        config = load_config_file(path)
+    except ConfigError as exc:
+        raise CheckpointError(f"{path}: not a valid run config ({exc})") from exc
+    if config.run.task != meta["task"]:
+        raise CheckpointError(f"{checkpoint}: task: the checkpoint is of {meta['task']!r} but the run folder's "
+                              f"{path.name} trains {config.run.task!r}")
+    return config
 
 
 def subject_from_run(path: str | os.PathLike) -> EvalSubject:
@@ -67,6 +80,7 @@ def subject_from_run(path: str | os.PathLike) -> EvalSubject:
     checkpoint = resolve_checkpoint(path)
     trained = load_policy(checkpoint)
     meta = trained.meta
+    config = checked_run_config(checkpoint, meta)
     return EvalSubject(
         policy=trained.act,
         task=meta["task"],
@@ -76,7 +90,7 @@ def subject_from_run(path: str | os.PathLike) -> EvalSubject:
         source=str(checkpoint),
         iteration=int(meta["iteration"]),
         run_dir=run_dir_of(checkpoint),
-        gamma=training_gamma(run_dir_of(checkpoint)),
+        gamma=None if config is None else float(config.comoga.gamma),
     )
 
 
