@@ -1,12 +1,61 @@
-"""Atomic file writes: a checkpoint or export is either complete on disk or absent, never half-written."""
+"""Atomic file writes: a checkpoint or export is either complete on disk or absent, never half-written.
+
+A write goes to a temporary beside its target, named `.NAME.PID-XXXXXXXX.tmp` after the file and the writing
+process. A process killed mid-write (SIGKILL, power loss) leaves that temporary behind; the next run or export in
+the folder calls `remove_stale_temporaries`, which removes the ones whose writer no longer runs.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
+
+# `.NAME.PID-XXXXXXXX.tmp` (files written before the PID was part of the name: `.NAME.XXXXXXXX.tmp`)
+ATOMIC_TEMPORARY = re.compile(r"^\..+\.(?:(\d+)-)?[a-z0-9_]+\.tmp$")
+
+
+def temporary_prefix(name: str) -> str:
+    """The name prefix of this process's temporaries for `name`: `.NAME.PID-`."""
+    return f".{name}.{os.getpid()}-"
+
+
+def _writer_gone(pid: str | None) -> bool:
+    """True unless process `pid` is running (no PID: a temporary from before names carried one)."""
+    if pid is None:
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # running, as another user
+        return False
+    except (OverflowError, ValueError):
+        return True
+    return False
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, pattern: re.Pattern[str] = ATOMIC_TEMPORARY) -> list[Path]:
+    """Remove the entries of `folder` whose name matches `pattern` (group 1: the writer's PID, optional) and whose
+    writer no longer runs; returns what was removed. A symlink is removed itself, never followed."""
+    folder = Path(folder)
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    for entry in sorted(folder.iterdir()):
+        match = pattern.match(entry.name)
+        if match is None or not _writer_gone(match.group(1)):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+        removed.append(entry)
+    return removed
 
 
 @contextlib.contextmanager
@@ -17,7 +66,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp_name = tempfile.mkstemp(prefix=temporary_prefix(path.name), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -305,3 +305,26 @@ def test_runner_observation_equals_env_on_random_states(exported, env):
         phase = (3 * sim.control_dt / spec["gait"]["period_s"]) % 1.0
         obs = build(robot.read(), commands[i], np.clip(actions[i], -10, 10), phase)
         np.testing.assert_allclose(obs, expected[i], atol=1e-6, rtol=0)
+
+
+def test_an_export_removes_the_working_folder_of_a_killed_export(tmp_path):
+    """The first export is SIGKILLed after writing its files into the working folder; the next one into the same
+    folder removes that leftover (and one named before PIDs were part of the name), not a live export's."""
+    import signal
+
+    from apps.explorer.untrained import write_untrained_run
+
+    run = write_untrained_run(tmp_path / "run")
+    out = tmp_path / "out"
+    code = ("import os, sys; from legged_cmorl.export import pipeline\n"
+            "pipeline._verify = lambda *a: os.kill(os.getpid(), 9)\n"
+            "pipeline.export_policy(sys.argv[1], sys.argv[2])\n")
+    assert subprocess.run([sys.executable, "-c", code, str(run), str(out)]).returncode == -signal.SIGKILL
+    (killed,) = [p for p in tmp_path.iterdir() if p.name.startswith(".out.export-")]
+    assert (killed / "policy.onnx").is_file() and not out.exists()
+    legacy = tmp_path / ".out.export-k3j4h5g6"
+    live = tmp_path / f".out.export-{os.getpid()}-abcdefgh"
+    for folder in (legacy, live):
+        folder.mkdir()
+    pipeline.export_policy(run, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run", "out", live.name])

@@ -261,3 +261,29 @@ def test_warmup_defaults_to_the_first_objectives_corner(tmp_path):
     with pytest.raises(ValueError, match="comoga.warmup_preferences.*simplex"):
         Session.new(config, tmp_path / "other", env_factory=analytic_factory())
     assert not (tmp_path / "other").exists()
+
+
+def _killed_mid_write(target) -> str:
+    """Run an atomic write of `target` in a child process that SIGKILLs itself inside it; the name it left."""
+    import subprocess
+    import sys
+
+    code = ("import os, sys; from legged_cmorl.io import atomic_path\n"
+            "with atomic_path(sys.argv[1]) as tmp:\n    tmp.write_bytes(b'half'); os.kill(os.getpid(), 9)\n")
+    assert subprocess.run([sys.executable, "-c", code, str(target)]).returncode == -signal.SIGKILL
+    (left,) = [p.name for p in target.parent.glob(f".{target.name}.*.tmp")]
+    return left
+
+
+def test_resume_removes_what_a_killed_writer_left(tmp_path, capsys):
+    Session.new(small_config(2), tmp_path / "run", env_factory=analytic_factory()).run(progress=False)
+    checkpoints = tmp_path / "run" / "checkpoints"
+    left = [_killed_mid_write(checkpoints / "iter_000004.pt"), _killed_mid_write(tmp_path / "run" / "config.json")]
+    legacy = checkpoints / ".latest.pt.k3j4h5g6.tmp"  # named before temporaries carried their writer's PID
+    legacy.write_bytes(b"half")
+    live = checkpoints / f".latest.pt.{os.getpid()}-abcdefgh.tmp"  # a writer that still runs: not ours to remove
+    live.write_bytes(b"half")
+    resumed = Session.resume(tmp_path / "run", iterations=3, env_factory=analytic_factory())
+    assert sorted(p.name for p in resumed.removed_temporaries) == sorted(left + [legacy.name])
+    assert sorted(p.name for p in checkpoints.iterdir()) == sorted(["iter_000002.pt", "latest.pt", live.name])
+    assert not list((tmp_path / "run").glob(".config.json.*"))

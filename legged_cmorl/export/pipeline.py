@@ -4,7 +4,8 @@ Order of work, chosen so that a failure at any step leaves DIR exactly as it was
 
 1. load and validate the checkpoint (CheckpointError names the file and the problem; non-finite weights included);
 2. make the task's env once (1 env) to read what only the env knows: observation layout, dt, thresholds;
-3. write the three files into a fresh temporary folder beside DIR (same filesystem, so renames are atomic);
+3. write the three files into a fresh temporary folder beside DIR, `.DIR.export-PID-*` (same filesystem, so renames
+   are atomic), after removing the ones left by exports that were killed (their PID no longer runs);
 4. verify them there: `onnx.checker` (full check), and onnxruntime and TorchScript outputs against
    `TrainedPolicy.act` on random inputs (< 1e-5), ONNX metadata equal to policy.json;
 5. only then create DIR if needed and `os.replace` each verified file into it; the temporary folder is removed.
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import warnings
 import tempfile
@@ -25,12 +27,19 @@ import numpy as np
 import torch
 
 from legged_cmorl.checkpoint import CheckpointError
+from legged_cmorl.io import remove_stale_temporaries
 from legged_cmorl.export.graph import DeployablePolicy, onnx_bytes, onnx_session, torchscript_bytes
 from legged_cmorl.export.metadata import build_policy_json, onnx_metadata
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 EXPORTED_FILES = ("policy.onnx", "policy.pt", "policy.json")
 PARITY_TOLERANCE = 1e-5
+
+
+def export_temporary_pattern(name: str) -> re.Pattern[str]:
+    """The working folders an export into NAME makes beside it, `.NAME.export-PID-XXXXXXXX` (before the PID was
+    part of the name: `.NAME.export-XXXXXXXX`); group 1 is the PID."""
+    return re.compile(rf"^\.{re.escape(name)}\.export-(?:(\d+)-)?[a-z0-9_]+$")
 
 
 class ExportError(RuntimeError):
@@ -128,7 +137,8 @@ def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
     if out_dir.exists() and not out_dir.is_dir():
         raise ExportError(f"--out {out_dir}: exists and is not a folder")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.export-", dir=out_dir.parent))
+    remove_stale_temporaries(out_dir.parent, export_temporary_pattern(out_dir.name))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.export-{os.getpid()}-", dir=out_dir.parent))
     try:
         (tmp / "policy.onnx").write_bytes(onnx_bytes(deployable, onnx_metadata(doc)))
         (tmp / "policy.pt").write_bytes(torchscript_bytes(deployable, {"policy.json": text}))

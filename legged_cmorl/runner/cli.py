@@ -70,6 +70,9 @@ def main(args: argparse.Namespace) -> int:
     except (ConfigError, CheckpointError, RunDirError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if session.removed_temporaries:
+        print(f"removed {len(session.removed_temporaries)} temporary file(s) of an interrupted write: "
+              f"{', '.join(p.name for p in session.removed_temporaries)}", file=sys.stderr)
     reached = session.run(progress=not args.no_progress)
     where = session.run_dir / "checkpoints" / "latest.pt"
     if session.interrupted:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from legged_cmorl.io import atomic_write_text
+from legged_cmorl.io import atomic_write_text, remove_stale_temporaries
 from legged_cmorl.runner.config import TrainConfig, load_config_file
 from legged_cmorl.runner.logger import MetricsLogger
 from legged_cmorl.runner.trainer import Trainer, check_resumable
@@ -41,6 +41,11 @@ def default_run_dir(config: TrainConfig) -> Path:
 
 def holds_run(run_dir: Path) -> list[str]:
     return [name for name in RUN_MARKERS if (run_dir / name).exists()]
+
+
+def remove_run_temporaries(run_dir: Path) -> list[Path]:
+    """The half-written files (config.json, checkpoints) that killed trainers left in the run folder, removed."""
+    return remove_stale_temporaries(run_dir) + remove_stale_temporaries(run_dir / "checkpoints")
 
 
 class _StopFlag:
@@ -77,9 +82,10 @@ class Session:
     """Prepare with `Session.new(...)` or `Session.resume(...)`, then `run()`."""
 
     def __init__(self, config: TrainConfig, run_dir: Path, trainer: Trainer, resumed_from: int | None,
-                 exact_resume: bool) -> None:
+                 exact_resume: bool, removed_temporaries: list[Path] | None = None) -> None:
         self.config, self.run_dir, self.trainer = config, run_dir, trainer
         self.resumed_from, self.exact_resume = resumed_from, exact_resume
+        self.removed_temporaries = list(removed_temporaries or [])
         self.interrupted = False
 
     # ---------------------------------------------------------------- construction
@@ -100,8 +106,9 @@ class Session:
         for name in found:
             path = run_dir / name
             shutil.rmtree(path) if path.is_dir() else path.unlink()
+        removed = remove_run_temporaries(run_dir)
         atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
-        return cls(config, run_dir, trainer, None, True)
+        return cls(config, run_dir, trainer, None, True, removed)
 
     @classmethod
     def resume(cls, run_dir: Path, iterations: int | None = None, env_factory: EnvFactory = make_task_env,
@@ -121,9 +128,10 @@ class Session:
         trainer = Trainer(config, env, aggregate_fn)
         check_resumable(payload, trainer)
         exact = trainer.load_state_dict(payload["trainer_state"], payload["actor"])
+        removed = remove_run_temporaries(run_dir)  # everything was checked: the folder is ours to tidy
         if iterations is not None:
             atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
-        return cls(config, run_dir, trainer, int(payload["iteration"]), exact)
+        return cls(config, run_dir, trainer, int(payload["iteration"]), exact, removed)
 
     # ---------------------------------------------------------------- the loop
     def save(self) -> Path:
