@@ -100,6 +100,14 @@ def test_bad_input_gets_a_clear_error_and_writes_nothing(tmp_path, capsys):
     assert json.loads((run / "config.json").read_text())["run"]["iterations"] == 1
 
 
+def test_a_run_whose_every_step_blew_up_is_an_error_not_done(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--task", "quadruped", "--iterations", "1", "--run-dir", str(run), *SMALL,
+                 "--set", "run.env_overrides.init_vel_noise=1e9"]) == 1
+    err = capsys.readouterr().err
+    assert "error: on every env step of this run the physics blew up and was reset" in err and "done:" not in err
+
+
 def test_ppo_lag_is_dispatched_to_the_baseline_runner(tmp_path, capsys):
     assert main(["train", "--algo", "ppo-lag", "--resume", str(tmp_path)]) == 2
     assert "ppo-lag baseline cannot continue a run" in capsys.readouterr().err

@@ -79,5 +79,23 @@ def main(args: argparse.Namespace) -> int:
         print(f"stopped at iteration {reached}; checkpoint {where}; continue with "
               f"legged-cmorl train --resume {session.run_dir}", file=sys.stderr)
         return 130
+    if report_faults(session.fault_shares(), where):
+        return 1
     print(f"done: {reached} iterations; checkpoint {where}", file=sys.stderr)
     return 0
+
+
+def report_faults(shares: dict[str, float], where: object) -> bool:
+    """Print the share of env steps each `STEP_FAULTS` flag marked; True (an error) when one marked every step:
+    such a run learned nothing, whatever its checkpoint says."""
+    from legged_cmorl.runner.session import STEP_FAULTS
+
+    every = [STEP_FAULTS[key] for key, share in shares.items() if share >= 1.0]
+    if every:
+        print(f"error: on every env step of this run {' and '.join(every)}, so it learned nothing (check the "
+              f"settings, e.g. run.env_overrides); checkpoint {where}", file=sys.stderr)
+        return True
+    for key, share in shares.items():
+        if share > 0:
+            print(f"warning: on {100 * share:.2g}% of the env steps {STEP_FAULTS[key]}", file=sys.stderr)
+    return False

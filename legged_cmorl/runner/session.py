@@ -22,6 +22,9 @@ from legged_cmorl.runner.trainer import Trainer, check_resumable
 
 EnvFactory = Callable[[TrainConfig, int], Any]
 RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb")
+# per-step env flags (the env's info) whose share of the steps a run reports when it ends
+STEP_FAULTS = {"env/physics_reset": "the physics blew up and was reset", "env/invalid_action": "the policy gave "
+               "NaN/inf actions"}
 
 
 class RunDirError(ValueError):
@@ -87,6 +90,8 @@ class Session:
         self.resumed_from, self.exact_resume = resumed_from, exact_resume
         self.removed_temporaries = list(removed_temporaries or [])
         self.interrupted = False
+        self.fault_sums = {key: 0.0 for key in STEP_FAULTS}  # sum over this session's iterations of each share
+        self.iterations_run = 0
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -163,6 +168,7 @@ class Session:
                 while trainer.iteration < run.iterations:
                     metrics = trainer.train_iteration()
                     logger.log(metrics)
+                    self._count_faults(metrics)
                     if trainer.iteration % run.save_interval == 0:
                         self.save()
                         last_saved = trainer.iteration
@@ -182,6 +188,15 @@ class Session:
                 bar.close()
             logger.close()
         return trainer.iteration
+
+    def _count_faults(self, metrics: dict[str, float]) -> None:
+        self.iterations_run += 1
+        for key in STEP_FAULTS:
+            self.fault_sums[key] += float(metrics.get(key, 0.0))
+
+    def fault_shares(self) -> dict[str, float]:
+        """Share of the env steps of this session's iterations that each `STEP_FAULTS` flag marked."""
+        return {key: total / max(1, self.iterations_run) for key, total in self.fault_sums.items()}
 
 
 def _summary(metrics: dict[str, float], trainer: Trainer) -> dict[str, str]:
