@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from legged_cmorl.algo.comoga import aggregate
+from legged_cmorl.algo.comoga import aggregate, boundary_scale
 from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference
 
 
@@ -64,3 +64,45 @@ def test_spread_preference_step_reaches_the_region_that_the_bare_qp_step_leaves_
     assert bare.kl_quadratic == pytest.approx(0.25 * EPS, rel=0.05)
     assert extended.kl_quadratic == pytest.approx(EPS, rel=1e-6)
     assert extended.scale == pytest.approx(np.sqrt(EPS / bare.kl_quadratic), rel=1e-6)
+
+
+@pytest.mark.parametrize("offset", [-4e-12, -1e-13, 0.0, 1e-13, 1e-12, 4e-12])
+def test_a_row_on_its_limit_up_to_rounding_stops_the_step(offset):
+    """margin + change = rounding noise of either sign: the row is held, so the step stops on it (s = 1 up to that
+    noise) instead of being lengthened to the region boundary (s = sqrt(2) here)."""
+    for unit in (1.0, 1e-6):  # the tolerance is relative to the row's own scale
+        s = boundary_scale(0.005, 0.01, np.array([unit * (0.1 + offset)]), np.array([-unit * 0.1]))
+        assert s == pytest.approx(1.0, abs=1e-10)
+
+
+def test_rows_off_their_limit_keep_their_meaning():
+    full = np.sqrt(2.0)  # kl 0.005 of a 0.01 region
+    assert boundary_scale(0.005, 0.01, np.array([0.05]), np.array([-0.1])) == pytest.approx(full)  # slack: cap 2
+    assert boundary_scale(0.005, 0.01, np.array([0.08]), np.array([-0.1])) == pytest.approx(1.25)  # cap 1.25
+    # violated at s = 1 by a real amount (the QP could not hold it): it does not stop the step, as before
+    assert boundary_scale(0.005, 0.01, np.array([0.11]), np.array([-0.1])) == pytest.approx(full)
+    assert boundary_scale(0.005, 0.01, np.array([-0.3]), np.array([-0.1])) == pytest.approx(full)  # falling cost
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_a_qp_step_that_ends_on_a_cost_row_is_never_lengthened_across_it(dtype):
+    """Random normal-mode problems whose QP step lies on a cost row (a positive cost multiplier): the extended step
+    keeps every such row within rounding of its threshold (before the tolerance, a third of them crossed it)."""
+    rtol = 1e-9 if dtype == torch.float64 else 1e-4
+    on_a_row = 0
+    for seed in range(150):
+        n, mcount, d = 1 + seed % 3, 1 + seed % 4, 6 + seed % 10
+        h, g, b, m, w = instance(seed, n, mcount, d)
+        m = -np.abs(m)
+        args = (torch.tensor(g).to(dtype), torch.tensor(b).to(dtype), torch.tensor(m), torch.tensor(w),
+                matrix_fvp(torch.tensor(h - DAMP * np.eye(d)).to(dtype).numpy()), EPS, 3 * d, DAMP)
+        bare = aggregate(*args)
+        if bare.infeasible or bare.scale != 1.0 or not np.any(bare.cost_multipliers > 1e-9):
+            continue
+        on_a_row += 1
+        active = bare.cost_multipliers > 1e-9
+        extended = aggregate(*args, extend_to_boundary=True).step.double().numpy()
+        after = (m + b @ extended)[active]
+        scale = np.maximum(np.abs(m), np.abs(b @ bare.step.double().numpy()))[active]
+        assert np.all(after <= rtol * scale), (seed, after / scale)
+    assert on_a_row >= 30  # the property was exercised

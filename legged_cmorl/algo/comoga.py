@@ -150,12 +150,22 @@ def aggregate(
                        margins=margins if extend_to_boundary else None)
 
 
-def boundary_scale(kl: float, max_kl: float, cost_change: np.ndarray, margins: np.ndarray) -> float:
+def held_tolerance(dtype: torch.dtype) -> float:
+    """Relative tolerance within which a cost row counts as held: sqrt(eps) of the step's precision, which covers
+    the rounding of a QP solution that lies on the row (measured: up to 1e-9 relative in float64, 1e-5 in float32)
+    with a wide margin, yet is far below any violation the QP means."""
+    return float(np.sqrt(torch.finfo(dtype).eps))
+
+
+def boundary_scale(kl: float, max_kl: float, cost_change: np.ndarray, margins: np.ndarray,
+                   rtol: float = held_tolerance(torch.float64)) -> float:
     """The factor s >= 1 that brings a step of quadratic KL `kl` to the region boundary, capped so that no cost row
-    satisfied at s = 1 (margin_k + s * change_k <= 0) is pushed past its linearised threshold."""
+    satisfied at s = 1 (margin_k + change_k <= rtol * (|margin_k| + |change_k|)) is pushed past its linearised
+    threshold. The tolerance is relative to the row's scale: a QP solution on a row has margin + change of rounding
+    size and either sign, and such a row stops the step there (s = 1) instead of being crossed."""
     s = float(np.sqrt(max_kl / kl))
     rising = cost_change > 0
-    held = margins + cost_change <= 0
+    held = margins + cost_change <= rtol * (np.abs(margins) + np.abs(cost_change))
     caps = -margins[rising & held] / cost_change[rising & held]
     if caps.size:
         s = min(s, float(caps.min()))
@@ -189,7 +199,8 @@ def finish_step(
         kl = max_kl
     elif margins is not None and kl > 0:
         cost_change = (rows[n_obj:].double() @ step.double()).cpu().numpy()
-        scale = boundary_scale(kl, max_kl, cost_change, np.asarray(margins, dtype=np.float64))
+        scale = boundary_scale(kl, max_kl, cost_change, np.asarray(margins, dtype=np.float64),
+                               held_tolerance(step.dtype))
         step = step * scale
         kl = kl * scale**2
     change = (rows.double() @ step.double()).cpu().numpy()
