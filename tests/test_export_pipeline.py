@@ -262,6 +262,26 @@ def test_failed_verification_leaves_dir_untouched(tmp_path, env, exported, previ
     _assert_untouched(previous_export)
 
 
+def test_a_graph_slightly_off_is_still_refused(tmp_path, env, previous_export, monkeypatch):
+    """The tolerance is relative to the output's scale (1e-5 of it), not loose: the real graph with its largest
+    weight matrix scaled by 1 + 1e-4 fails verification."""
+    from onnx import numpy_helper
+
+    run_dir = _write_run(tmp_path / "run", env, seed=3)
+    real = pipeline.onnx_bytes
+
+    def slightly_off(policy: DeployablePolicy, metadata):
+        model = onnx.load_from_string(real(policy, metadata))
+        weight = max(model.graph.initializer, key=lambda t: int(np.prod(t.dims)))
+        weight.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(weight) * np.float32(1 + 1e-4), weight.name))
+        return model.SerializeToString()
+
+    monkeypatch.setattr(pipeline, "onnx_bytes", slightly_off)
+    with pytest.raises(pipeline.ExportError, match=r"onnx output differs .* \(tolerance .*: 1e-05 of the largest"):
+        pipeline.export_policy(run_dir, previous_export)
+    _assert_untouched(previous_export)
+
+
 def test_no_run_dir_exports_the_policy_shipped_for_the_task(tmp_path, capsys):
     for task, argv in (("quadruped", []), ("biped", ["--task", "biped"])):
         out = tmp_path / task

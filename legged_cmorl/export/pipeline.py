@@ -7,7 +7,7 @@ Order of work, chosen so that a failure at any step leaves DIR exactly as it was
 3. write the three files into a fresh temporary folder beside DIR, `.DIR.export-PID-*` (same filesystem, so renames
    are atomic), after removing the ones left by exports that were killed (their PID no longer runs);
 4. verify them there: `onnx.checker` (full check), and onnxruntime and TorchScript outputs against
-   `TrainedPolicy.act` on random inputs (< 1e-5), ONNX metadata equal to policy.json;
+   `TrainedPolicy.act` on random inputs (within 1e-5 of the output's scale), ONNX metadata equal to policy.json;
 5. only then create DIR if needed and `os.replace` each verified file into it; the temporary folder is removed.
 """
 
@@ -33,7 +33,11 @@ from legged_cmorl.export.metadata import build_policy_json, onnx_metadata
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 EXPORTED_FILES = ("policy.onnx", "policy.pt", "policy.json")
-PARITY_TOLERANCE = 1e-5
+# Agreement of the exported files with the checkpoint's policy, relative to the size of its outputs: float32 rounding
+# scales with the magnitudes computed, so an absolute bound fails correct exports of large actions. 1e-5 of the
+# largest |action| (at least 1) is ~80 float32 ulps of it; two correct implementations differ by a few (the shipped
+# biped: 1.1e-5 at actions of 32 on these random inputs, 3.6e-7 of the scale), a wrong graph by orders more.
+PARITY_RTOL = 1e-5
 
 
 def export_temporary_pattern(name: str) -> re.Pattern[str]:
@@ -96,11 +100,18 @@ def _verify(folder: Path, policy: TrainedPolicy, doc: dict[str, Any]) -> dict[st
         ts_actions = scripted(torch.from_numpy(obs), torch.from_numpy(preference))[0].numpy()
     diffs = {"onnx": float(np.abs(onnx_actions - reference).max()),
              "torchscript": float(np.abs(ts_actions - reference).max())}
+    tolerance = parity_tolerance(reference)
     for name, diff in diffs.items():
-        if not diff < PARITY_TOLERANCE:
-            raise ExportError(f"{name} output differs from the checkpoint's policy by {diff:.3g} "
-                              f"(tolerance {PARITY_TOLERANCE})")
+        if not diff < tolerance:
+            raise ExportError(f"{name} output differs from the checkpoint's policy by {diff:.3g} (tolerance "
+                              f"{tolerance:.3g}: {PARITY_RTOL} of the largest |action| {np.abs(reference).max():.3g})")
     return diffs
+
+
+def parity_tolerance(reference: np.ndarray) -> float:
+    """The largest difference to `reference` (the checkpoint's actions) an exported file may show: PARITY_RTOL of
+    the output's scale, max(1, max |action|)."""
+    return PARITY_RTOL * max(1.0, float(np.abs(reference).max()))
 
 
 def _install(tmp: Path, out_dir: Path) -> dict[str, Path]:
