@@ -59,7 +59,8 @@ class TrainedPolicy:
 
 
 def actor_from_checkpoint(payload: dict[str, Any]) -> UniversalActor:
-    """The checkpoint's actor in eval mode; CheckpointError for weights that do not fit its network or are not finite."""
+    """The checkpoint's actor in eval mode; CheckpointError for weights that are not finite or do not fit its
+    network."""
     check_finite_weights(payload["actor"], f"{payload.get('_path', 'checkpoint')}: actor")
     config = NetworkConfig(**payload["network"])
     actor = build_actor(payload["obs_dim"], payload["num_objectives"], payload["action_dim"], config)
