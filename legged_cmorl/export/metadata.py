@@ -118,6 +118,13 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
                             "kd * qdot, -torque_limit, torque_limit), held for `decimation` physics steps",
             "actions_are": "scaled offsets from default_pose (joint_targets output = absolute joint positions, rad)",
         },
+        "termination": {
+            "fall_tilt_deg": float(overrides["fall_tilt_deg"]),
+            "fall_height": float(robot.fall_height),
+            "bodies": list(robot.termination_bodies),
+            "rule": "a fall (the episode ends): the base tilts more than fall_tilt_deg from upright, the base "
+                    "height drops below fall_height (m), or one of `bodies` touches the floor",
+        },
         "gait": {
             "kind": robot.gait.kind,
             "period_s": float(robot.gait.period_s),
