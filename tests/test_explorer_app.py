@@ -183,6 +183,21 @@ def test_startup_errors_name_the_problem(capsys, tmp_path, run_dir):
     assert rc == 2 and "explore runs of one task at a time" in err
 
 
+def test_an_address_it_cannot_serve_on_is_one_line_and_exit_2(capsys, run_dir):
+    import socket
+
+    start = time.time()
+    rc, err = _main(capsys, str(run_dir), "--host", "203.0.113.7", "--port", "0")  # TEST-NET: not this machine
+    assert rc == 2 and err.strip().count("\n") == 0 and "cannot serve on 203.0.113.7:0" in err
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        rc, err = _main(capsys, str(run_dir), "--port", str(port))
+    assert rc == 2 and f"cannot serve on 127.0.0.1:{port}" in err and "in use" in err
+    assert time.time() - start < 30  # no hang, no retrying of other ports
+
+
 def test_no_run_dir_and_nothing_shipped_is_a_clear_error(capsys, monkeypatch, tmp_path):
     monkeypatch.setattr("legged_cmorl.policy.SHIPPED_POLICIES_DIR", tmp_path)  # a package with no policy shipped
     rc, err = _main(capsys)

@@ -6,24 +6,32 @@ lives in a client. Three threads touch the app:
   * viser's callback pool: only writes requests (preference, command, flags) into the app/sim under locks;
   * the loop thread: steps the sim, updates scene/plots, and is the only one that rebuilds sim or scene;
   * the render thread (`RenderThread`): all OpenGL.
+
+Nothing a client sends is trusted: `apps/explorer/guard.py` closes connections from other pages' origins and drops
+GUI values the page could not have sent before any callback sees them; recording names are built on the server; a
+failing loop pass or callback is reported on the page and the session goes on.
 """
 
 from __future__ import annotations
 
 import contextlib
 import html
+import math
+import re
 import sys
 import threading
 import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import viser
 
 from apps.explorer import simplex
 from apps.explorer.frontplot import front_image
+from apps.explorer.guard import InputGuard, OriginGuard, origin_allowed
 from apps.explorer.recording import StateBuffer, write_video
 from apps.explorer.render import RenderThread, SideCamera
 from apps.explorer.runs import LoadedRun
@@ -34,6 +42,9 @@ LANE_SPACING = 0.8  # m between robots side by side
 PLOT_STEPS = 250  # control steps shown in the live plots (5 s at 50 Hz)
 FOOT_COLOURS = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4")
 OBJ_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
+RECORD_FORMATS = ("mp4", "gif")
+SPEED_RANGE = (0.1, 3.0)  # playback speed, x real time
+NOTICE_SECONDS = 15.0  # how long the status shows a refused input or a failed callback
 
 
 @dataclass
@@ -50,6 +61,8 @@ class AppConfig:
     record_seconds: float = 10.0
     record_fps: int = 30
     record_dir: Path = Path("recordings")
+    # page origins accepted besides the explorer's own (`--allow-origin`; "*": any, no check)
+    allowed_origins: tuple[str, ...] = ()
 
 
 class ExplorerApp:
@@ -69,12 +82,19 @@ class ExplorerApp:
         self.frame_version = 0  # increments whenever a new headless frame reaches the image panel
         self.last_frame: np.ndarray | None = None
         self.loop_error: str | None = None
+        self._loop_error_at = 0.0
         self.measured_speed: float | None = None  # simulated seconds per wall second over the last ~2 s
         self.buffer = StateBuffer(self.config.record_seconds, self.config.record_fps)
         self.render_thread = RenderThread(self.config.render_width, self.config.render_height)
+        self.notice: tuple[float, str] | None = None  # (time, text): the last refused input or failed callback
         with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout stays the caller's
             self.server = viser.ViserServer(host=self.config.host, port=self.config.port,
                                             label="legged-cmorl explorer", verbose=False)
+        # Before any GUI exists: nothing a client sends reaches a handler unchecked.
+        port, host, allowed = self.server.get_port(), self.config.host, tuple(self.config.allowed_origins)
+        self.origin_guard = OriginGuard(self.server, lambda origin: origin_allowed(origin, host, port, allowed),
+                                        self.report)
+        self.input_guard = InputGuard(self.server, self.report)
         # Following keeps the robots' centre at the origin, so the camera can look there for any lane count.
         self.server.initial_camera.position = (1.0, -1.6, 0.7)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.15)
@@ -119,28 +139,28 @@ class ExplorerApp:
             self.gui_run = gui.add_dropdown("Run", tuple(r.name for r in self.runs), initial_value=self.run.name,
                                             disabled=len(self.runs) < 2)
             self.gui_run_info = gui.add_markdown(self._run_info())
-            self.gui_run.on_update(self._on_run)
+            self.gui_run.on_update(self._reported(self._on_run))
 
         with gui.add_folder("Preference"):
             self.gui_lane = gui.add_dropdown("Editing robot", tuple(f"robot {k + 1}" for k in range(sim.lanes)),
                                              initial_value="robot 1")
-            self.gui_lane.on_update(self._on_lane)
+            self.gui_lane.on_update(self._reported(self._on_lane))
             names = sim.objective_names
             self.gui_tradeoff = gui.add_slider(f"Trade-off ({names[0]} → others)" if n > 2 else
                                                f"Trade-off {names[0]} ↔ {names[1]}", min=0.0, max=1.0, step=0.01,
                                                initial_value=simplex.trade_off(sim.preferences[0]))
-            self.gui_tradeoff.on_update(self._on_tradeoff)
+            self.gui_tradeoff.on_update(self._reported(self._on_tradeoff))
             self.gui_weights = []
             if n > 2:
                 for i, name in enumerate(names):
                     slider = gui.add_slider(f"w[{i}] {name}", min=0.0, max=1.0, step=0.01,
                                             initial_value=float(sim.preferences[0][i]))
-                    slider.on_update(self._weight_callback(i))
+                    slider.on_update(self._reported(self._weight_callback(i)))
                     self.gui_weights.append(slider)
             self.gui_w = gui.add_markdown(self._w_text())
             presets = simplex.presets(n)
             self.gui_presets = gui.add_button_group("Presets", tuple(presets))
-            self.gui_presets.on_click(lambda event: self._set_w(presets[event.target.value]))
+            self.gui_presets.on_click(self._reported(lambda event: self._set_w(presets[event.target.value])))
 
         with gui.add_folder("Command"):
             ranges = sim.command_ranges
@@ -153,22 +173,23 @@ class ExplorerApp:
                                           initial_value=0.0)
             self.gui_stand = gui.add_checkbox("Stand", initial_value=False)
             for handle in (self.gui_vx, self.gui_vy, self.gui_yaw, self.gui_stand):
-                handle.on_update(self._on_command)
+                handle.on_update(self._reported(self._on_command))
             self._on_command(None)
             self.gui_pause = gui.add_checkbox("Pause", initial_value=False)
-            self.gui_pause.on_update(lambda e: self._set_paused(bool(self.gui_pause.value)))
+            self.gui_pause.on_update(self._reported(lambda e: self._set_paused(bool(self.gui_pause.value))))
             self.gui_step = gui.add_button("Step (while paused)")
-            self.gui_step.on_click(lambda e: self._request_step())
+            self.gui_step.on_click(self._reported(lambda e: self._request_step()))
             self.gui_reset = gui.add_button("Reset robots")
-            self.gui_reset.on_click(lambda e: self.sim.reset("reset by the user"))
-            self.gui_speed = gui.add_slider("Playback speed (x real time)", min=0.1, max=3.0, step=0.1,
-                                            initial_value=1.0)
-            self.gui_speed.on_update(lambda e: setattr(self, "speed", float(self.gui_speed.value)))
+            self.gui_reset.on_click(self._reported(lambda e: self.sim.reset("reset by the user")))
+            self.gui_speed = gui.add_slider("Playback speed (x real time)", min=SPEED_RANGE[0], max=SPEED_RANGE[1],
+                                            step=0.1, initial_value=1.0)
+            self.gui_speed.on_update(self._reported(lambda e: self.set_speed(self.gui_speed.value)))
             self.gui_lanes = gui.add_slider("Robots side by side", min=1, max=MAX_LANES, step=1,
                                             initial_value=sim.lanes)
-            self.gui_lanes.on_update(lambda e: self._request_rebuild(self.run_index, int(self.gui_lanes.value)))
+            self.gui_lanes.on_update(self._reported(lambda e: self._request_rebuild(self.run_index,
+                                                                                    int(self.gui_lanes.value))))
             self.gui_follow = gui.add_checkbox("Camera follows robots", initial_value=True)
-            self.gui_follow.on_update(lambda e: setattr(self, "follow", bool(self.gui_follow.value)))
+            self.gui_follow.on_update(self._reported(lambda e: setattr(self, "follow", bool(self.gui_follow.value))))
 
         with gui.add_folder("Side view (server render)"):
             blank = np.zeros((self.config.render_height // 2, self.config.render_width // 2, 3), np.uint8)
@@ -191,19 +212,19 @@ class ExplorerApp:
                 self.gui_front_x = gui.add_dropdown("Front x axis", names, initial_value=names[0])
                 self.gui_front_y = gui.add_dropdown("Front y axis", names, initial_value=names[1])
                 for handle in (self.gui_front_x, self.gui_front_y):
-                    handle.on_update(self._on_front_axes)
+                    handle.on_update(self._reported(self._on_front_axes))
             self.gui_front_pick = gui.add_dropdown("Go to front point", ("—",), initial_value="—")
-            self.gui_front_pick.on_update(self._on_front_pick)
+            self.gui_front_pick.on_update(self._reported(self._on_front_pick))
             self._refresh_front(force=True)
 
         with gui.add_folder("Record"):
             self.gui_rec_seconds = gui.add_slider("Last N seconds", min=min(1.0, self.config.record_seconds),
                                                   max=self.config.record_seconds,
                                                   step=1.0, initial_value=min(5.0, self.config.record_seconds))
-            self.gui_rec_format = gui.add_dropdown("Format", ("mp4", "gif"), initial_value="mp4")
+            self.gui_rec_format = gui.add_dropdown("Format", RECORD_FORMATS, initial_value=RECORD_FORMATS[0])
             self.gui_rec_button = gui.add_button("Save recording")
-            self.gui_rec_button.on_click(lambda e: self.record_async(float(self.gui_rec_seconds.value),
-                                                                     str(self.gui_rec_format.value)))
+            self.gui_rec_button.on_click(self._reported(lambda e: self.record_async(self.gui_rec_seconds.value,
+                                                                                    self.gui_rec_format.value)))
             self.gui_rec_status = gui.add_markdown(f"Saves to `{self.config.record_dir}/`.")
 
     def _synced(self, fn) -> None:
@@ -216,6 +237,26 @@ class ExplorerApp:
 
     def _from_server(self, event) -> bool:
         return getattr(self._sync, "active", False) or (event is not None and event.client is None)
+
+    def report(self, text: str) -> None:
+        """Show `text` in the page's status for a while (a refused input, a failed callback) and log it."""
+        self.notice = (time.monotonic(), text)
+        print(f"explorer: {text}", file=sys.stderr)
+
+    def _reported(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """`callback` with any exception it raises reported on the page instead of lost in viser's thread pool."""
+        def guarded(event: Any) -> None:
+            try:
+                callback(event)
+            except Exception as exc:  # the session goes on; the user sees what failed
+                self.report(f"control failed ({type(exc).__name__}: {exc})")
+                traceback.print_exc()
+        return guarded
+
+    def set_speed(self, speed: float) -> None:
+        """Playback speed, kept in SPEED_RANGE; a non-finite value is ignored (the slider cannot send one)."""
+        if isinstance(speed, (int, float)) and math.isfinite(speed):
+            self.speed = float(min(max(speed, SPEED_RANGE[0]), SPEED_RANGE[1]))
 
     # ---- preference
     def _weight_callback(self, index: int):
@@ -381,6 +422,8 @@ class ExplorerApp:
         lines = [f"{state} — t = {sim.sim_time:.1f} s, {sim.lanes} robot(s), resets: {sim.resets}"]
         if self.loop_error:
             lines.append(f"⚠ {self.loop_error}")
+        if self.notice is not None and time.monotonic() - self.notice[0] < NOTICE_SECONDS:
+            lines.append(f"⚠ {self.notice[1]}")
         lines += [f"• {e}" for e in list(sim.events)[-3:]]
         return self._status_html(*lines[:4])
 
@@ -395,18 +438,39 @@ class ExplorerApp:
 
     # ------------------------------------------------------------------ recording
     def record(self, seconds: float, fmt: str = "mp4", path: Path | None = None) -> Path:
-        """Render the last `seconds` of simulated time headlessly and write them as MP4 or GIF (blocking)."""
+        """Render the last `seconds` of simulated time headlessly and write them as MP4 or GIF (blocking).
+
+        Without `path` the file goes into the recordings folder under a name built from server-side values only
+        (`recording_path`); `fmt` just picks one of RECORD_FORMATS."""
+        if path is None:
+            path = self.recording_path(fmt)
         states = self.buffer.last(seconds)
         if not states:
             raise ValueError("recording: nothing simulated yet")
         frames = self.render_thread.render_many(self.sim.model, states, self.scene.lane_offsets[:len(states[0])],
                                                 SideCamera()).result()
-        if path is None:
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            path = Path(self.config.record_dir) / f"explorer-{self.run.name}-{stamp}.{fmt}"
         return write_video(path, frames, self.buffer.fps)
 
+    def recording_path(self, fmt: str) -> Path:
+        """recordings/explorer-RUN-TIME.FMT: the suffix is RECORD_FORMATS' own string, the run name reduced to
+        [A-Za-z0-9._-], and the resolved path must lie in the recordings folder (ValueError otherwise)."""
+        if fmt not in RECORD_FORMATS:
+            raise ValueError(f"recording format: expected one of {RECORD_FORMATS}, got {fmt!r}")
+        suffix = RECORD_FORMATS[RECORD_FORMATS.index(fmt)]
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", self.run.name).strip("._") or "run"
+        folder = Path(self.config.record_dir).resolve()
+        path = (folder / f"explorer-{name}-{time.strftime('%Y%m%d-%H%M%S')}.{suffix}").resolve()
+        if path.parent != folder:
+            raise ValueError(f"recording path {path} is not in the recordings folder {folder}")
+        return path
+
     def record_async(self, seconds: float, fmt: str) -> None:
+        """Start a recording in the background; the page shows its progress and where it went."""
+        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds)
+                and 0 < seconds <= self.config.record_seconds):
+            raise ValueError(f"recording length: expected seconds in (0, {self.config.record_seconds}], got "
+                             f"{seconds!r}")
+
         def job() -> None:
             self.gui_rec_status.content = f"Rendering {seconds:.0f} s…"
             try:
@@ -445,62 +509,90 @@ class ExplorerApp:
         return np.mean([d.xpos[1][:2] + self.scene.lane_offsets[k][:2] for k, d in enumerate(datas)], axis=0)
 
     def _loop(self) -> None:
-        cfg = self.config
-        last_scene = last_plot = last_render = 0.0
-        pending_render = None
-        rendered: tuple[int, int] | None = None
-        streamed: tuple | None = None
-        rate_wall, rate_sim = time.perf_counter(), self.sim.sim_time
+        """Tick until stopped. Whatever a tick raises is reported on the page and recovered from; the loop and the
+        page go on (a bad value that got in, a bug, a render failure)."""
+        clock = _LoopClock(rate_wall=time.perf_counter(), rate_sim=self.sim.sim_time)
         while not self._stop.is_set():
             try:
-                if self._rebuild is not None:
-                    request, self._rebuild = self._rebuild, None
-                    self._rebuild_now(*request)
-                    pending_render = None
-                    rate_wall, rate_sim = time.perf_counter(), self.sim.sim_time
-                self.pacer.speed = self.speed
-                due = self.pacer.due()
-                if self.paused:
-                    due = 0
-                    if self._step_requests > 0:
-                        self._step_requests -= 1
-                        due = 1
-                for _ in range(due):
-                    self.sim.step()
-                    self.buffer.offer(self.sim.sim_time, self.sim.qpos())
-                now = time.perf_counter()
-                scene_key = (id(self.scene), self.sim.version, self.follow)
-                if now - last_scene >= 1.0 / cfg.scene_hz and scene_key != streamed:  # nothing moved: send nothing
-                    datas = self.sim.kinematics()
-                    self.scene.update(datas, self._follow_point(datas) if self.follow else np.zeros(2))
-                    last_scene, streamed = now, scene_key
-                if pending_render is not None and pending_render.done():
-                    self.last_frame = pending_render.result()
-                    self.gui_image.image = self.last_frame
-                    self.frame_version += 1
-                    pending_render = None
-                state_key = (id(self.sim), self.sim.version)  # paused: the picture cannot change, do not redraw it
-                if pending_render is None and now - last_render >= 1.0 / cfg.render_hz and state_key != rendered:
-                    pending_render = self.render_thread.render(self.sim.model, self.sim.qpos(),
-                                                               self.scene.lane_offsets, SideCamera())
-                    last_render, rendered = now, state_key
-                if now - last_plot >= 1.0 / cfg.plot_hz:
-                    if now - rate_wall >= 2.0:  # measured, not requested, speed: shows when the CPU cannot keep up
-                        self.measured_speed = max(0.0, self.sim.sim_time - rate_sim) / (now - rate_wall)
-                        rate_wall, rate_sim = now, self.sim.sim_time
-                    self._update_plots()
-                    if self.run.front is not None and int(now * cfg.plot_hz) % 8 == 0:
-                        self._refresh_front()
-                    last_plot = now
-                self.loop_error = None if self.loop_error and self.loop_error.startswith("recovered") else \
-                    self.loop_error
+                self._tick(clock)
+                wait = min(self.pacer.wait(), 0.01) if not self.paused else 0.02
             except Exception as exc:  # the session must survive anything one step throws
-                self.loop_error = f"loop error ({type(exc).__name__}: {exc}); robots reset"
+                clock.pending_render = None
+                self._recover(exc)
+                wait = 0.2
+            time.sleep(wait)
+
+    def _tick(self, clock: "_LoopClock") -> None:
+        """One pass: rebuild if asked, step what is due, stream the scene, render, refresh plots and status."""
+        cfg = self.config
+        if self._rebuild is not None:
+            request, self._rebuild = self._rebuild, None
+            self._rebuild_now(*request)
+            clock.pending_render = None
+            clock.rate_wall, clock.rate_sim = time.perf_counter(), self.sim.sim_time
+        self.pacer.speed = self.speed
+        due = self.pacer.due()
+        if self.paused:
+            due = 0
+            if self._step_requests > 0:
+                self._step_requests -= 1
+                due = 1
+        for _ in range(due):
+            self.sim.step()
+            self.buffer.offer(self.sim.sim_time, self.sim.qpos())
+        now = time.perf_counter()
+        scene_key = (id(self.scene), self.sim.version, self.follow)
+        if now - clock.last_scene >= 1.0 / cfg.scene_hz and scene_key != clock.streamed:  # nothing moved: send nothing
+            datas = self.sim.kinematics()
+            self.scene.update(datas, self._follow_point(datas) if self.follow else np.zeros(2))
+            clock.last_scene, clock.streamed = now, scene_key
+        if clock.pending_render is not None and clock.pending_render.done():
+            self.last_frame = clock.pending_render.result()
+            self.gui_image.image = self.last_frame
+            self.frame_version += 1
+            clock.pending_render = None
+        state_key = (id(self.sim), self.sim.version)  # paused: the picture cannot change, do not redraw it
+        if clock.pending_render is None and now - clock.last_render >= 1.0 / cfg.render_hz and \
+                state_key != clock.rendered:
+            clock.pending_render = self.render_thread.render(self.sim.model, self.sim.qpos(),
+                                                             self.scene.lane_offsets, SideCamera())
+            clock.last_render, clock.rendered = now, state_key
+        if now - clock.last_plot >= 1.0 / cfg.plot_hz:
+            if now - clock.rate_wall >= 2.0:  # measured, not requested, speed: shows when the CPU cannot keep up
+                self.measured_speed = max(0.0, self.sim.sim_time - clock.rate_sim) / (now - clock.rate_wall)
+                clock.rate_wall, clock.rate_sim = now, self.sim.sim_time
+            self._update_plots()
+            if self.run.front is not None and int(now * cfg.plot_hz) % 8 == 0:
+                self._refresh_front()
+            clock.last_plot = now
+        if self.loop_error is not None and time.monotonic() - self._loop_error_at > NOTICE_SECONDS:
+            self.loop_error = None  # shown long enough, and ticks have run cleanly since
+
+    def _recover(self, exc: Exception) -> None:
+        """After a failed tick: say so on the page, reset the robots and the pacing, restore a finite speed."""
+        self.loop_error = f"loop error ({type(exc).__name__}: {exc}); robots reset"
+        self._loop_error_at = time.monotonic()
+        traceback.print_exc()
+        if not math.isfinite(self.speed):
+            self.speed = 1.0
+        for action in (lambda: setattr(self, "pacer", Pacer(self.sim.control_dt)),
+                       lambda: self.sim.reset(self.loop_error),
+                       lambda: setattr(self.gui_status, "content", self._status_text())):
+            try:
+                action()
+            except Exception:
                 traceback.print_exc()
-                pending_render = None
-                try:
-                    self.sim.reset(self.loop_error)
-                except Exception:
-                    traceback.print_exc()
-                time.sleep(0.2)
-            time.sleep(min(self.pacer.wait(), 0.01) if not self.paused else 0.02)
+
+
+@dataclass
+class _LoopClock:
+    """What the live loop remembers between ticks: when each stream last went out, and what it showed."""
+
+    rate_wall: float
+    rate_sim: float
+    last_scene: float = 0.0
+    last_plot: float = 0.0
+    last_render: float = 0.0
+    pending_render: Any = None
+    rendered: tuple | None = None
+    streamed: tuple | None = None

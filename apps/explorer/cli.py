@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -21,6 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="address to bind (default 127.0.0.1, this machine only; 0.0.0.0 shares the session "
                              "on the network, with no authentication)")
     parser.add_argument("--port", type=port, default=8080, help="port (default 8080; 0 picks a free one)")
+    parser.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                        help="also accept websocket connections from pages of this origin, e.g. "
+                             "http://robot-pc:8080 when the page is opened under another name (repeatable; '*': any "
+                             "origin, which lets every web page the browser visits drive the session; "
+                             "docs/security.md)")
     parser.add_argument("--task", default=None,
                         help="without RUN_DIR: whose shipped policy to load (default quadruped); with RUN_DIRs: "
                              "refuse runs of another task")
@@ -30,6 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where 'Save recording' writes videos (default ./recordings)")
     parser.add_argument("--record-seconds", type=positive_float, default=10.0, help="longest recording kept (s)")
     parser.add_argument("--render-hz", type=positive_float, default=10.0, help="rate of the server-rendered side view")
+
+
+def check_bindable(host: str, port: int) -> None:
+    """Bind (and release) `host:port` once: OSError, with the system's reason, when the explorer could not serve
+    there (an address of another machine, a host name that does not resolve, a port in use)."""
+    family, kind, proto, _, address = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM)[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will: a TIME_WAIT port is free
+        probe.bind(address)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -61,10 +76,12 @@ def main(args: argparse.Namespace) -> int:
     from apps.explorer.app import AppConfig, ExplorerApp
 
     config = AppConfig(host=args.host, port=args.port, lanes=args.robots, seed=args.seed,
-                       record_dir=args.record_dir, record_seconds=args.record_seconds, render_hz=args.render_hz)
+                       record_dir=args.record_dir, record_seconds=args.record_seconds, render_hz=args.render_hz,
+                       allowed_origins=tuple(args.allow_origin))
     try:
+        check_bindable(args.host, args.port)  # viser would retry other ports, or hang, instead of failing
         app = ExplorerApp(runs, config)
-    except OSError as exc:  # port taken, address not available
+    except OSError as exc:  # port taken, address not available, unknown host name
         print(f"legged-cmorl explore: cannot serve on {args.host}:{args.port} ({exc})", file=sys.stderr)
         return 2
     app.start()
