@@ -24,6 +24,8 @@ import time
 import mujoco
 import numpy as np
 
+from legged_cmorl.argtypes import seed as seed_arg
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="quadruped")
@@ -32,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=12)
     parser.add_argument("--sync-envs", type=int, default=16, help="envs in the SyncVectorEnv baseline")
     parser.add_argument("--threads", type=int, default=0, help="physics threads (0: the env's default)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--exact", action="store_true", help="domain randomisation off (randomize=False)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from scipy.optimize import LinearConstraint, minimize
 
+from legged_cmorl.argtypes import seed as seed_arg
 from legged_cmorl.algo import dual_qp
 from legged_cmorl.algo.comoga import aggregate
 from legged_cmorl.algo.fisher import flat_grad, make_fisher_vp, num_params, solve_many
@@ -48,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (median reported)")
     parser.add_argument("--primal-repeats", type=int, default=1, help="repeats of the slow scipy primal solve")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 

@@ -24,6 +24,8 @@ import sys
 import time
 from typing import Any
 
+from legged_cmorl.argtypes import seed as seed_arg
+
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 PARTS = ("rollout", "critic", "gradients", "fisher_cg", "qp", "distillation", "update_other")
@@ -36,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=4, help="timed iterations of each algorithm")
     parser.add_argument("--warmup", type=int, default=1, help="untimed iterations of each first")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the trainer's default is 1)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a CoMOGA config override (as `legged-cmorl train --set`), repeatable; PPO takes only the "
                              "network.* ones (both keep the same networks)")
