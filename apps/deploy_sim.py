@@ -298,7 +298,6 @@ SETTLE_S = 1.0  # the robot starts from standing: velocities are averaged after 
 class Verdict:
     """What a run achieved against what it was told: base-frame velocity after the settle, fall, blow-up."""
 
-    control_dt: float
     commanded: np.ndarray  # [vx, vy, yaw_rate]
     achieved: np.ndarray | None  # the mean base-frame [vx, vy, yaw_rate] from settle_s to the fall or the end
     settle_s: float
@@ -339,7 +338,7 @@ def verdict(log: dict[str, np.ndarray], command, control_dt: float, seconds: flo
             axis=0)])
     fall = f"t={(fallen[0] + 1) * control_dt:.2f} s: {log['fall'][fallen[0]]}" if fallen else None
     stopped = str(log["stopped"]) or None
-    return Verdict(control_dt, np.asarray(command, dtype=np.float64), achieved, settle, fall, stopped)
+    return Verdict(np.asarray(command, dtype=np.float64), achieved, settle, fall, stopped)
 
 
 def _finite(text: str) -> float:
