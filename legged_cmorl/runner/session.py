@@ -23,8 +23,8 @@ from legged_cmorl.runner.trainer import Trainer, check_resumable
 EnvFactory = Callable[[TrainConfig, int], Any]
 RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb")
 # per-step env flags (the env's info) whose share of the steps a run reports when it ends
-STEP_FAULTS = {"env/physics_reset": "the physics blew up and was reset", "env/invalid_action": "the policy gave "
-               "NaN/inf actions"}
+STEP_FAULTS = {"env/physics_reset": "the physics blew up and was reset",
+               "env/invalid_action": "the policy gave NaN/inf actions"}
 
 
 class RunDirError(ValueError):
