@@ -262,6 +262,26 @@ def test_failed_verification_leaves_dir_untouched(tmp_path, env, exported, previ
     _assert_untouched(previous_export)
 
 
+def test_a_graph_slightly_off_is_still_refused(tmp_path, env, previous_export, monkeypatch):
+    """The tolerance is relative to the output's scale (1e-5 of it), not loose: the real graph with its largest
+    weight matrix scaled by 1 + 1e-4 fails verification."""
+    from onnx import numpy_helper
+
+    run_dir = _write_run(tmp_path / "run", env, seed=3)
+    real = pipeline.onnx_bytes
+
+    def slightly_off(policy: DeployablePolicy, metadata):
+        model = onnx.load_from_string(real(policy, metadata))
+        weight = max(model.graph.initializer, key=lambda t: int(np.prod(t.dims)))
+        weight.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(weight) * np.float32(1 + 1e-4), weight.name))
+        return model.SerializeToString()
+
+    monkeypatch.setattr(pipeline, "onnx_bytes", slightly_off)
+    with pytest.raises(pipeline.ExportError, match=r"onnx output differs .* \(tolerance .*: 1e-05 of the largest"):
+        pipeline.export_policy(run_dir, previous_export)
+    _assert_untouched(previous_export)
+
+
 def test_no_run_dir_exports_the_policy_shipped_for_the_task(tmp_path, capsys):
     for task, argv in (("quadruped", []), ("biped", ["--task", "biped"])):
         out = tmp_path / task
@@ -305,3 +325,26 @@ def test_runner_observation_equals_env_on_random_states(exported, env):
         phase = (3 * sim.control_dt / spec["gait"]["period_s"]) % 1.0
         obs = build(robot.read(), commands[i], np.clip(actions[i], -10, 10), phase)
         np.testing.assert_allclose(obs, expected[i], atol=1e-6, rtol=0)
+
+
+def test_an_export_removes_the_working_folder_of_a_killed_export(tmp_path):
+    """The first export is SIGKILLed after writing its files into the working folder; the next one into the same
+    folder removes that leftover (and one named before PIDs were part of the name), not a live export's."""
+    import signal
+
+    from apps.explorer.untrained import write_untrained_run
+
+    run = write_untrained_run(tmp_path / "run")
+    out = tmp_path / "out"
+    code = ("import os, sys; from legged_cmorl.export import pipeline\n"
+            "pipeline._verify = lambda *a: os.kill(os.getpid(), 9)\n"
+            "pipeline.export_policy(sys.argv[1], sys.argv[2])\n")
+    assert subprocess.run([sys.executable, "-c", code, str(run), str(out)]).returncode == -signal.SIGKILL
+    (killed,) = [p for p in tmp_path.iterdir() if p.name.startswith(".out.export-")]
+    assert (killed / "policy.onnx").is_file() and not out.exists()
+    legacy = tmp_path / ".out.export-k3j4h5g6"
+    live = tmp_path / f".out.export-{os.getpid()}-abcdefgh"
+    for folder in (legacy, live):
+        folder.mkdir()
+    pipeline.export_policy(run, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run", "out", live.name])

@@ -2,11 +2,12 @@
 
 Order of work, chosen so that a failure at any step leaves DIR exactly as it was:
 
-1. load and validate the checkpoint (CheckpointError names the file and the problem), refuse non-finite weights;
+1. load and validate the checkpoint (CheckpointError names the file and the problem; non-finite weights included);
 2. make the task's env once (1 env) to read what only the env knows: observation layout, dt, thresholds;
-3. write the three files into a fresh temporary folder beside DIR (same filesystem, so renames are atomic);
+3. write the three files into a fresh temporary folder beside DIR, `.DIR.export-PID-*` (same filesystem, so renames
+   are atomic), after removing the ones left by exports that were killed (their PID no longer runs);
 4. verify them there: `onnx.checker` (full check), and onnxruntime and TorchScript outputs against
-   `TrainedPolicy.act` on random inputs (< 1e-5), ONNX metadata equal to policy.json;
+   `TrainedPolicy.act` on random inputs (within 1e-5 of the output's scale), ONNX metadata equal to policy.json;
 5. only then create DIR if needed and `os.replace` each verified file into it; the temporary folder is removed.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import warnings
 import tempfile
@@ -25,12 +27,23 @@ import numpy as np
 import torch
 
 from legged_cmorl.checkpoint import CheckpointError
+from legged_cmorl.io import remove_stale_temporaries
 from legged_cmorl.export.graph import DeployablePolicy, onnx_bytes, onnx_session, torchscript_bytes
 from legged_cmorl.export.metadata import build_policy_json, onnx_metadata
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 EXPORTED_FILES = ("policy.onnx", "policy.pt", "policy.json")
-PARITY_TOLERANCE = 1e-5
+# Agreement of the exported files with the checkpoint's policy, relative to the size of its outputs: float32 rounding
+# scales with the magnitudes computed, so an absolute bound fails correct exports of large actions. 1e-5 of the
+# largest |action| (at least 1) is ~80 float32 ulps of it; two correct implementations differ by a few (the shipped
+# biped: 1.1e-5 at actions of 32 on these random inputs, 3.6e-7 of the scale), a wrong graph by orders more.
+PARITY_RTOL = 1e-5
+
+
+def export_temporary_pattern(name: str) -> re.Pattern[str]:
+    """The working folders an export into NAME makes beside it, `.NAME.export-PID-XXXXXXXX` (before the PID was
+    part of the name: `.NAME.export-XXXXXXXX`); group 1 is the PID."""
+    return re.compile(rf"^\.{re.escape(name)}\.export-(?:(\d+)-)?[a-z0-9_]+$")
 
 
 class ExportError(RuntimeError):
@@ -44,13 +57,6 @@ class ExportResult:
     source: str  # the checkpoint file exported
     max_abs_diff: dict[str, float]  # "onnx" / "torchscript" -> worst difference to TrainedPolicy.act
     policy_json: dict[str, Any]
-
-
-def _check_finite(policy: TrainedPolicy) -> None:
-    for name, tensor in policy.actor.state_dict().items():
-        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-            raise CheckpointError(f"{policy.meta['_path']}: actor.{name} holds NaN/inf values; refusing to export a "
-                                  f"corrupt policy")
 
 
 def _make_env(policy: TrainedPolicy):
@@ -94,11 +100,18 @@ def _verify(folder: Path, policy: TrainedPolicy, doc: dict[str, Any]) -> dict[st
         ts_actions = scripted(torch.from_numpy(obs), torch.from_numpy(preference))[0].numpy()
     diffs = {"onnx": float(np.abs(onnx_actions - reference).max()),
              "torchscript": float(np.abs(ts_actions - reference).max())}
+    tolerance = parity_tolerance(reference)
     for name, diff in diffs.items():
-        if not diff < PARITY_TOLERANCE:
-            raise ExportError(f"{name} output differs from the checkpoint's policy by {diff:.3g} "
-                              f"(tolerance {PARITY_TOLERANCE})")
+        if not diff < tolerance:
+            raise ExportError(f"{name} output differs from the checkpoint's policy by {diff:.3g} (tolerance "
+                              f"{tolerance:.3g}: {PARITY_RTOL} of the largest |action| {np.abs(reference).max():.3g})")
     return diffs
+
+
+def parity_tolerance(reference: np.ndarray) -> float:
+    """The largest difference to `reference` (the checkpoint's actions) an exported file may show: PARITY_RTOL of
+    the output's scale, max(1, max |action|)."""
+    return PARITY_RTOL * max(1.0, float(np.abs(reference).max()))
 
 
 def _install(tmp: Path, out_dir: Path) -> dict[str, Path]:
@@ -123,8 +136,7 @@ def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
     """Export the run folder / checkpoint `source` (None: the policy shipped for `task`, default quadruped) into
     `out_dir`. With both given, the checkpoint must be of `task`."""
     source = shipped_policy_dir(task or "quadruped") if source is None else source
-    policy = load_policy(source, expect_task=task)
-    _check_finite(policy)
+    policy = load_policy(source, expect_task=task)  # refuses non-finite weights
     env = _make_env(policy)
     doc = build_policy_json(policy.meta, env)
     robot = env.robot
@@ -136,7 +148,8 @@ def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
     if out_dir.exists() and not out_dir.is_dir():
         raise ExportError(f"--out {out_dir}: exists and is not a folder")
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.export-", dir=out_dir.parent))
+    remove_stale_temporaries(out_dir.parent, export_temporary_pattern(out_dir.name))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.export-{os.getpid()}-", dir=out_dir.parent))
     try:
         (tmp / "policy.onnx").write_bytes(onnx_bytes(deployable, onnx_metadata(doc)))
         (tmp / "policy.pt").write_bytes(torchscript_bytes(deployable, {"policy.json": text}))
