@@ -6,7 +6,8 @@ Order of work, chosen so that a failure at any step leaves DIR exactly as it was
 2. make the task's env once (1 env) to read what only the env knows: observation layout, dt, thresholds;
 3. write the three files into a fresh temporary folder beside DIR (same filesystem, so renames are atomic);
 4. verify them there: `onnx.checker` (full check), and onnxruntime and TorchScript outputs against
-   `TrainedPolicy.act` on random inputs (< 1e-5), ONNX metadata equal to policy.json;
+   `TrainedPolicy.act` on random inputs (within 1e-5 of the largest action, at least 1e-5), ONNX metadata equal
+   to policy.json;
 5. only then create DIR if needed and `os.replace` each verified file into it; the temporary folder is removed.
 """
 
@@ -30,6 +31,8 @@ from legged_cmorl.export.metadata import build_policy_json, onnx_metadata
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 EXPORTED_FILES = ("policy.onnx", "policy.pt", "policy.json")
+# Relative to the largest action (at least 1): a float32 graph reordered by onnxruntime differs by a few units in the
+# last place, which at actions of ~30 (a policy mean before the clip) is already above 1e-5 absolute.
 PARITY_TOLERANCE = 1e-5
 
 
@@ -94,10 +97,12 @@ def _verify(folder: Path, policy: TrainedPolicy, doc: dict[str, Any]) -> dict[st
         ts_actions = scripted(torch.from_numpy(obs), torch.from_numpy(preference))[0].numpy()
     diffs = {"onnx": float(np.abs(onnx_actions - reference).max()),
              "torchscript": float(np.abs(ts_actions - reference).max())}
+    tolerance = PARITY_TOLERANCE * max(1.0, float(np.abs(reference).max()))
     for name, diff in diffs.items():
-        if not diff < PARITY_TOLERANCE:
+        if not diff < tolerance:
             raise ExportError(f"{name} output differs from the checkpoint's policy by {diff:.3g} "
-                              f"(tolerance {PARITY_TOLERANCE})")
+                              f"(tolerance {tolerance:.3g}: {PARITY_TOLERANCE} of the largest action, at least "
+                              f"{PARITY_TOLERANCE})")
     return diffs
 
 
