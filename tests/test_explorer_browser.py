@@ -25,6 +25,7 @@ from websockets.sync.client import connect
 from apps.explorer.app import AppConfig, ExplorerApp
 from apps.explorer.runs import load_runs
 from apps.explorer.untrained import write_untrained_run
+from browser_setup import cannot_install_reason, find_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -35,9 +36,13 @@ class Browser:
     """One headless Chromium with a fresh profile, and a CDP session on its page."""
 
     def __init__(self, url: str, width: int = 900, height: int = 640) -> None:
-        exe = shutil.which("chromium") or shutil.which("chromium-browser")
+        exe = find_browser()
         if exe is None:
-            pytest.fail("chromium not found: the browser tests need it (apt-get install -y chromium)")
+            reason = cannot_install_reason()
+            if reason is not None:  # only where installing is impossible; `make test` said so in its first line
+                pytest.skip(f"chromium not found and it cannot be installed here ({reason})")
+            pytest.fail("chromium not found although apt-get could install it: `make test` installs it "
+                        "(tests/browser_setup.py)")
         self.profile = tempfile.mkdtemp(prefix="explorer-cdp-")
         self.proc = subprocess.Popen([exe, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}",
                                       "--remote-debugging-port=0", f"--window-size={width},{height}", url],
