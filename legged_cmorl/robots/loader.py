@@ -16,10 +16,7 @@ import mujoco
 
 from legged_cmorl.robots.spec import CommandRanges, GaitSpec, RobotSpec
 
-try:  # Python 3.11+
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
+import tomllib
 
 SPEC_FILE = "robot.toml"
 HOME_KEY = "home"  # keyframe every robot MJCF must define: the default standing pose
@@ -32,7 +29,10 @@ class RobotSpecError(ValueError):
     """A robot folder or its robot.toml is wrong; the message names the field and what was expected."""
 
 
-ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"  # the repository's robots/ folder
+# The repository keeps its robots in the top-level robots/ folder (a source checkout and an editable install read
+# them there); a wheel ships that folder inside the package as legged_cmorl/robots/assets/ (setup.py).
+_PACKAGED_ROBOTS = Path(__file__).resolve().parent / "assets"
+ROBOTS_DIR = _PACKAGED_ROBOTS if _PACKAGED_ROBOTS.is_dir() else Path(__file__).resolve().parents[2] / "robots"
 
 
 def robots_dir() -> Path:
