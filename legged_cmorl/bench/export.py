@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import tempfile
 import time
 import warnings
@@ -144,6 +145,12 @@ def _ort_version() -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    from legged_cmorl.export.extra import missing_extra_message
+
+    missing = missing_extra_message("legged-cmorl bench export")
+    if missing is not None:
+        print(missing, file=sys.stderr)
+        return 2
     result = run(args.run_dir, calls=args.calls, rounds=args.rounds)
     if args.json:
         print(json.dumps(result, indent=2))

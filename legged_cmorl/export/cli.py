@@ -19,6 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import json
 
+    from legged_cmorl.export.extra import missing_extra_message
+
+    missing = missing_extra_message("legged-cmorl export")
+    if missing is not None:
+        print(missing, file=sys.stderr)
+        return 2
     from legged_cmorl.checkpoint import CheckpointError
     from legged_cmorl.export.pipeline import ExportError, export_policy
 
