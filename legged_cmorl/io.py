@@ -1,4 +1,8 @@
-"""Atomic file writes: a checkpoint or export is either complete on disk or absent, never half-written."""
+"""Atomic file writes: a checkpoint or export is either complete on disk or absent, never half-written.
+
+The files (and folders) get the mode any other tool would give them, 0666 (0777) less the umask: the private
+temporary file that makes the write atomic (mkstemp's 0600) never shows in the result.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,24 @@ import os
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
+
+
+def current_umask() -> int:
+    """The process umask, read from /proc where it is shown (os.umask can only read it by setting it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def default_mode(folder: bool = False) -> int:
+    """The mode open() / mkdir() would give a new file (folder): 0o666 (0o777) less the umask."""
+    return (0o777 if folder else 0o666) & ~current_umask()
 
 
 @contextlib.contextmanager
@@ -24,6 +46,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         yield tmp
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, default_mode())
         os.replace(tmp, path)
     finally:
         if tmp.exists():

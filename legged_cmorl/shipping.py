@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from legged_cmorl.io import atomic_write_text
+from legged_cmorl.io import atomic_write_text, default_mode
 from legged_cmorl.policy import SHIPPED_POLICIES_DIR
 from legged_cmorl.runner.config import changed_settings
 
@@ -101,6 +101,7 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
     dest_root.mkdir(parents=True, exist_ok=True)
     final = dest_root / task
     staging = Path(tempfile.mkdtemp(prefix=f".{task}.", dir=dest_root))
+    os.chmod(staging, default_mode(folder=True))  # mkdtemp's 0700 would become the shipped folder's mode
     try:
         policy_only = {k: v for k, v in payload.items() if k not in ("trainer_state", "_path")}
         save_checkpoint(staging / "checkpoints" / "latest.pt", policy_only)

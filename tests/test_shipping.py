@@ -16,6 +16,7 @@ from legged_cmorl.checkpoint import CheckpointError, load_checkpoint  # noqa: E4
 from legged_cmorl.evaluate.evaluation import evaluate, write_outputs  # noqa: E402
 from legged_cmorl.evaluate.rollout import RolloutConfig  # noqa: E402
 from legged_cmorl.evaluate.subjects import subject_from_run  # noqa: E402
+from legged_cmorl.io import default_mode  # noqa: E402
 from legged_cmorl.policy import load_policy  # noqa: E402
 from legged_cmorl.shipping import CHECK_SETTINGS, ship, short_check  # noqa: E402
 
@@ -51,6 +52,9 @@ def test_ship_writes_a_small_policy_only_folder_that_loads_and_whose_check_rerun
     assert len(check["points"]) == CHECK_SETTINGS["grid"]
     assert short_check(folder) == check  # deterministic: the test suite's re-run reproduces it
     assert "legged-cmorl train --task quadruped" in (folder / "REPRODUCE.md").read_text()
+    # The folder and its files have the umask's modes, not mkdtemp's 0700 / mkstemp's 0600.
+    assert folder.stat().st_mode & 0o777 == default_mode(folder=True)
+    assert {p.stat().st_mode & 0o777 for p in folder.rglob("*") if p.is_file()} == {default_mode()}
 
 
 def test_a_failed_ship_leaves_the_shipped_folder_as_it_was(tmp_path):
