@@ -4,7 +4,8 @@
     obs = env.reset()
     obs, objectives, costs, terminated, truncated, info = env.step(actions)
 
-Importing this package registers `legged_cmorl/Quadruped-v0` and `legged_cmorl/Biped-v0` with gymnasium.
+Importing `legged_cmorl` (or this package) registers `legged_cmorl/Quadruped-v0` and `legged_cmorl/Biped-v0` with
+gymnasium (`legged_cmorl.envs.registration`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 from legged_cmorl.envs.config import TASKS, TaskConfig, list_tasks, resolve_config
 from legged_cmorl.envs.env import LocomotionEnv
 from legged_cmorl.envs.observation import ObsTerm
+from legged_cmorl.envs.registration import register_gymnasium
 
 __all__ = ["make", "list_tasks", "LocomotionEnv", "ObsTerm", "TaskConfig", "TASKS"]
 
@@ -27,16 +29,4 @@ def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides:
     return LocomotionEnv(task, robot, config, num_envs=num_envs, seed=seed)
 
 
-def _register_gymnasium() -> None:
-    try:
-        import gymnasium
-    except ImportError:  # gymnasium is a dependency, but the batched env does not need it
-        return
-    for task in TASKS:
-        env_id = f"legged_cmorl/{task.capitalize()}-v0"
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="legged_cmorl.envs.gym_env:LeggedGymEnv",
-                               kwargs={"task": task})
-
-
-_register_gymnasium()
+register_gymnasium()

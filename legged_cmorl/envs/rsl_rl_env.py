@@ -15,21 +15,16 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from legged_cmorl.envs.env import LocomotionEnv
+from legged_cmorl.envs.scalarise import check_cost_weights, check_preference
 
 
 class RslRlVecEnv(VecEnv):
     def __init__(self, env: LocomotionEnv, preference: Sequence[float] | None = None,
                  cost_weights: Sequence[float] | None = None, device: str = "cpu"):
-        n, m = env.num_objectives, env.num_constraints
-        w = np.full(n, 1.0 / n) if preference is None else np.asarray(preference, dtype=np.float64)
-        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0) or abs(w.sum() - 1) > 1e-4:
-            raise ValueError(f"preference: expected {n} non-negative weights summing to 1, got {np.ravel(w).tolist()}")
-        lam = np.ones(m) if cost_weights is None else np.asarray(cost_weights, dtype=np.float64)
-        if lam.shape != (m,) or not np.all(np.isfinite(lam)) or np.any(lam < 0):
-            raise ValueError(f"cost_weights: expected {m} non-negative numbers, got {np.ravel(lam).tolist()}")
+        n = env.num_objectives
         self.env = env
-        self.preference = w.astype(np.float32)
-        self.cost_weights = lam.astype(np.float32)
+        self.preference = check_preference(preference, n)
+        self.cost_weights = check_cost_weights(cost_weights, env.num_constraints)
         self.num_envs = env.num_envs
         self.num_actions = env.action_dim
         self.max_episode_length = env.max_episode_steps
