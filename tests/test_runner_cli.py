@@ -11,6 +11,7 @@ import torch
 from legged_cmorl.checkpoint import load_checkpoint
 from legged_cmorl.cli import main
 from legged_cmorl.runner.logger import read_metrics
+from legged_cmorl.runner.next_steps import next_commands_text
 
 SMALL = ["--num-envs", "16", "--set", "run.steps_per_env=8", "--set", "comoga.num_groups=2", "--set",
          "run.save_interval=1", "--set", "comoga.distill_epochs=1", "--set", "comoga.critic_epochs=1",
@@ -38,6 +39,10 @@ def test_interrupted_and_resumed_legged_training_equals_the_uninterrupted_run(tm
     assert main(["train", "--resume", str(part), "--iterations", "4", "--no-progress"]) == 0
     err = capsys.readouterr().err
     assert "resuming" in err and "iteration 2" in err and "not bit-exact" not in err
+    # The end says what happened and what to run next.
+    assert f"done: 4 iterations; checkpoint {part / 'checkpoints' / 'latest.pt'}" in err
+    assert err.rstrip().splitlines()[-5:] == [line for line in next_commands_text(part).splitlines()]
+    assert f"legged-cmorl eval {part}" in err and f"tensorboard --logdir {part / 'tb'}" in err
 
     a, b = load_checkpoint(full), load_checkpoint(part)
     assert a["iteration"] == b["iteration"] == 4 and b["task"] == task
@@ -59,6 +64,19 @@ def test_interrupted_and_resumed_legged_training_equals_the_uninterrupted_run(tm
         assert all(row[f"critic_explained_variance/{i}"] <= 1 for i in range(2))
         assert all(row[f"cost_critic_explained_variance/{k}"] <= 1 for k in range(3))
     assert all(row["episodes/ended"] > 0 for row in rows_b[1:])  # resets happened on both sides of the resume
+    # TensorBoard: the project's tags and rsl_rl's names for the same quantities, one value per iteration.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (events,) = (full / "tb").glob("events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    tags = set(accumulator.Tags()["scalars"])
+    assert {"objectives/velocity_tracking", "costs/foot_contact", "Loss/value", "Loss/distillation_kl",
+            "Model/mean_policy_std", "Training/mean_episode_length", "Training/mean_return/velocity_tracking",
+            "Performance/steps_per_second", "Performance/collection_time", "Performance/learning_time"} <= tags
+    assert [e.value for e in accumulator.Scalars("Loss/value")] == pytest.approx(
+        [r["critic_loss"] for r in rows_a], rel=1e-6)
+    assert [e.step for e in accumulator.Scalars("Model/mean_policy_std")] == [1, 2, 3, 4]
 
 
 def _files(folder):

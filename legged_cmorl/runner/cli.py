@@ -43,6 +43,7 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
 
 
 def main(args: argparse.Namespace) -> int:
+    from legged_cmorl.runner.next_steps import next_commands_text
     from legged_cmorl.runner.session import RunDirError, Session
 
     if args.algo == "ppo-lag":  # stock rsl_rl PPO-Lagrangian: its own runner (legged_cmorl.baselines)
@@ -76,4 +77,5 @@ def main(args: argparse.Namespace) -> int:
               f"legged-cmorl train --resume {session.run_dir}", file=sys.stderr)
         return 130
     print(f"done: {reached} iterations; checkpoint {where}", file=sys.stderr)
+    print(next_commands_text(session.run_dir), file=sys.stderr)
     return 0

@@ -2,6 +2,9 @@
 
 On resume the JSONL file is cut back to the checkpoint's iteration (atomically) and TensorBoard purges later
 steps, so a run that crashed between checkpoints never shows the lost iterations twice.
+
+TensorBoard also gets the rsl_rl-style tags of `rsl_rl_tags` (Loss/, Training/, Model/, Performance/, as rsl_rl
+6 names them), so a CoMOGA run reads like the ppo-lag baseline's rsl_rl log beside it (docs/training.md).
 """
 
 from __future__ import annotations
@@ -16,6 +19,25 @@ from legged_cmorl.io import atomic_write_text
 
 def _clean(value: float) -> float | None:
     return None if not math.isfinite(value) else value
+
+
+def rsl_rl_tags(metrics: dict[str, Any]) -> dict[str, float]:
+    """The iteration's metrics under rsl_rl's TensorBoard tags, for those that have an rsl_rl counterpart."""
+    out: dict[str, float] = {}
+    for tag, key in (("Loss/value", "critic_loss"), ("Loss/distillation_kl", "distill_kl_after"),
+                     ("Model/mean_policy_std", "policy_std"), ("Training/mean_episode_length", "episodes/length"),
+                     ("Performance/collection_time", "time/rollout")):
+        if isinstance(metrics.get(key), (int, float)):
+            out[tag] = float(metrics[key])
+    for key, value in metrics.items():
+        if key.startswith("episodes/return_") and isinstance(value, (int, float)):
+            out[f"Training/mean_return/{key[len('episodes/return_'):]}"] = float(value)
+    total, rollout = metrics.get("time/iteration"), metrics.get("time/rollout")
+    if isinstance(total, (int, float)) and isinstance(rollout, (int, float)) and total > 0:
+        out["Performance/learning_time"] = float(total - rollout)
+        if isinstance(metrics.get("perf/env_steps_per_s"), (int, float)):  # env steps / rollout time
+            out["Performance/steps_per_second"] = float(metrics["perf/env_steps_per_s"]) * rollout / total
+    return out
 
 
 class MetricsLogger:
@@ -48,8 +70,9 @@ class MetricsLogger:
         self._file.write(json.dumps(row, sort_keys=True) + "\n")
         self._file.flush()
         if self.writer is not None:
-            for key, value in metrics.items():
-                if isinstance(value, (int, float)) and key != "iteration" and math.isfinite(float(value)):
+            scalars = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and k != "iteration"}
+            for key, value in {**scalars, **rsl_rl_tags(metrics)}.items():
+                if math.isfinite(float(value)):
                     self.writer.add_scalar(key, float(value), step)
 
     def close(self) -> None:
