@@ -17,6 +17,7 @@ from legged_cmorl.baselines.ppo_lag import latest_checkpoint, train_ppo_lag
 from legged_cmorl.baselines.preference_env import PreferenceLagrangianVecEnv
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.envs import make
+from legged_cmorl.policy import load_policy
 
 
 # ------------------------------------------------------------------------------------------------ multipliers
@@ -161,6 +162,17 @@ def test_the_multipliers_chase_the_thresholds_tightened_by_the_cost_margin(tmp_p
 
 
 # ------------------------------------------------------------------------------------------------ a real run
+def _tensorboard_tags(folder: Path) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags: set[str] = set()
+    for events in folder.glob("events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        tags |= set(accumulator.Tags()["scalars"])
+    return tags
+
+
 def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_scores(tmp_path: Path) -> None:
     from legged_cmorl.evaluate import RolloutConfig, evaluate, write_outputs
 
@@ -175,17 +187,31 @@ def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_sc
     multipliers = json.loads((run_dir / "multipliers.json").read_text())
     assert multipliers["values"] == [rows[-1][f"multipliers/{n}"] for n in multipliers["names"]]
     assert len(multipliers["history"]) == 2 and all(v >= 0 for v in multipliers["values"])
-    assert any((run_dir / "rsl_rl").glob("events.out.tfevents.*"))  # rsl_rl's TensorBoard log
-    assert sorted(p.name for p in (run_dir / "rsl_rl").glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]
-    assert latest_checkpoint(run_dir).name == "model_1.pt"
+    # The layout of every algorithm: rsl_rl's events in tb/, checkpoints/iter_N.pt (N iterations done) + latest.pt.
+    assert sorted(p.name for p in run_dir.iterdir()) == ["checkpoints", "config.json", "metrics.jsonl",
+                                                         "multipliers.json", "summary.json", "tb", "train.log"]
+    tags = _tensorboard_tags(run_dir / "tb")
+    assert {"Loss/value", "Loss/surrogate", "/objective/velocity_tracking", "/cost/foot_contact"} <= tags
+    assert sorted(p.name for p in (run_dir / "checkpoints").glob("*.pt")) == ["iter_000001.pt", "iter_000002.pt",
+                                                                               "latest.pt"]
+    assert latest_checkpoint(run_dir) == run_dir / "checkpoints" / "latest.pt"
+    assert summary["checkpoint"] == "checkpoints/latest.pt"
 
-    assert is_baseline_run(run_dir) and is_baseline_run(run_dir / "rsl_rl" / "model_0.pt")
+    assert is_baseline_run(run_dir) and is_baseline_run(run_dir / "checkpoints" / "iter_000001.pt")
     subject = subject_from_baseline_run(run_dir)
     assert subject.algo == "ppo-lag" and subject.iteration == 2 and subject.run_dir == run_dir
-    first = subject_from_baseline_run(run_dir / "rsl_rl" / "model_0.pt")
+    first = subject_from_baseline_run(run_dir / "checkpoints" / "iter_000001.pt")
+    assert first.iteration == 1
     obs = make("quadruped", num_envs=2, seed=1).reset()
     w = np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)
     assert not np.allclose(subject.policy(obs, w), first.policy(obs, w))  # the second iteration moved the actor
+    # The project's loader reads the same file (explore, export): the converted actor computes rsl_rl's function.
+    policy = load_policy(run_dir)
+    assert policy.meta["algo"] == "ppo-lag" and policy.meta["iteration"] == 2
+    obs = make("quadruped", num_envs=64, seed=2).reset()
+    w = np.random.default_rng(0).dirichlet([1.0, 1.0], size=64).astype(np.float32)
+    reference = subject.policy(obs, w)
+    np.testing.assert_allclose(policy.act(obs, w), reference, rtol=0, atol=1e-5 * max(1.0, np.abs(reference).max()))
     report = evaluate(subject, grid=2, config=RolloutConfig(episodes=1, horizon_s=0.2))
     paths = write_outputs(report, run_dir / "eval")
     front = json.loads(paths["front.json"].read_text())

@@ -19,9 +19,9 @@ BASELINE_ALGOS = ("ppo-lag",)
 
 
 def _run_folder(path: Path) -> Path:
-    """RUN_DIR for RUN_DIR itself or RUN_DIR/rsl_rl/model_N.pt."""
+    """RUN_DIR for RUN_DIR itself, RUN_DIR/checkpoints/x.pt or (the old layout) RUN_DIR/rsl_rl/model_N.pt."""
     if path.is_file():
-        return path.parent.parent if path.parent.name == "rsl_rl" else path.parent
+        return path.parent.parent if path.parent.name in ("checkpoints", "rsl_rl") else path.parent
     return path
 
 
@@ -44,7 +44,8 @@ def is_baseline_run(path: str | os.PathLike) -> bool:
 
 
 def subject_from_baseline_run(path: str | os.PathLike):
-    """An `EvalSubject` for a baseline run folder (its latest rsl_rl checkpoint) or one of its model_N.pt files."""
+    """An `EvalSubject` for a baseline run folder (its checkpoints/latest.pt) or one of its checkpoint files
+    (checkpoints/iter_N.pt; the old layout's rsl_rl/model_N.pt)."""
     from legged_cmorl.baselines.ppo_lag import latest_checkpoint
     from legged_cmorl.evaluate.subjects import subject_from_rsl_rl
 
@@ -57,7 +58,7 @@ def subject_from_baseline_run(path: str | os.PathLike):
     assert data is not None
     checkpoint = path if path.is_file() else latest_checkpoint(run_dir)
     if checkpoint is None:
-        raise CheckpointError(f"{run_dir}: no rsl_rl checkpoint (rsl_rl/model_<it>.pt) yet")
+        raise CheckpointError(f"{run_dir}: no checkpoint (checkpoints/latest.pt) yet")
     run = data["run"]
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the models it builds; keep stdout clean
         subject = subject_from_rsl_rl(checkpoint, data["rsl_rl"], task=run["task"],

@@ -6,11 +6,13 @@
 The runner and the PPO update are rsl_rl's, untouched; everything Lagrangian lives in the env it trains on
 (`PreferenceLagrangianVecEnv`), so this is the field's default baseline and not a re-implementation of it.
 
-Run folder (RUN_DIR):
+Run folder (RUN_DIR), the layout of every algorithm (docs/training.md):
     config.json      this package's config (run / ppo_lag / network), "rsl_rl": the runner's train_cfg (eval rebuilds
                      the actor from it), "env": names and per-step thresholds
-    rsl_rl/          the runner's log_dir: model_<it>.pt checkpoints (every save_interval iterations and the last
-                     one; rsl_rl numbers iterations from 0) and its TensorBoard events
+    checkpoints/     iter_NNNNNN.pt (N iterations done: every save_interval iterations and the last one) and
+                     latest.pt, in the project's checkpoint format (`baselines.checkpoints`: the actor converted to a
+                     UniversalActor, plus rsl_rl's own saved dict); the runner's save() is pointed here
+    tb/              the runner's log_dir: its TensorBoard events (rsl_rl's own tags)
     metrics.jsonl    one row per iteration: objectives/*, costs/*, multipliers/*, env_steps, time/iteration, ...
     multipliers.json the current multipliers with their names, learning rate and history
     train.log        rsl_rl's console output (kept off stdout so `--json` commands stay parseable)
@@ -39,13 +41,14 @@ from legged_cmorl.io import atomic_write_text
 from legged_cmorl.runner.config import training_thresholds
 
 FORMAT = "legged-cmorl-baseline/1"
-RUN_MARKERS = ("config.json", "metrics.jsonl", "rsl_rl", "multipliers.json", "summary.json", "train.log")
+RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb", "multipliers.json", "summary.json", "train.log")
+LEGACY_LOG_DIR = "rsl_rl"  # runs written before the common layout: rsl_rl/model_<it>.pt and rsl_rl's events
 
 
 def _prepare_run_dir(run_dir: Path, force: bool) -> None:
     if run_dir.exists() and not run_dir.is_dir():
         raise BaselineConfigError(f"run_dir: expected a folder for the run, found a file at {run_dir}")
-    found = [name for name in RUN_MARKERS + ("checkpoints", "tb") if (run_dir / name).exists()]
+    found = [name for name in RUN_MARKERS + (LEGACY_LOG_DIR,) if (run_dir / name).exists()]
     if found and not force:
         raise BaselineConfigError(f"run_dir: {run_dir} already holds a run ({', '.join(found)}); pass force=True "
                                   f"(--force) to replace it")
@@ -86,9 +89,13 @@ class _IterationLog:
 
 
 def latest_checkpoint(run_dir: str | Path) -> Path | None:
-    """The highest-numbered RUN_DIR/rsl_rl/model_<it>.pt, or None."""
+    """RUN_DIR/checkpoints/latest.pt, else (a run of the old layout) the highest-numbered rsl_rl/model_<it>.pt, or
+    None."""
+    latest = Path(run_dir) / "checkpoints" / "latest.pt"
+    if latest.is_file():
+        return latest
     found = []
-    for path in (Path(run_dir) / "rsl_rl").glob("model_*.pt"):
+    for path in (Path(run_dir) / LEGACY_LOG_DIR).glob("model_*.pt"):
         try:
             found.append((int(path.stem.split("_", 1)[1]), path))
         except ValueError:
@@ -106,6 +113,7 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     import torch
     from rsl_rl.runners import OnPolicyRunner
 
+    from legged_cmorl.baselines.checkpoints import save_ppo_lag_checkpoint
     from legged_cmorl.baselines.multipliers import LagrangeMultipliers
     from legged_cmorl.baselines.preference_env import PreferenceLagrangianVecEnv
     from legged_cmorl.envs import make
@@ -134,12 +142,21 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     start = time.perf_counter()
     interrupted = False
     with open(run_dir / "train.log", "w", encoding="utf-8") as out, contextlib.redirect_stdout(out):
-        runner = OnPolicyRunner(vec, copy.deepcopy(train_cfg), log_dir=str(run_dir / "rsl_rl"), device="cpu")
+        runner = OnPolicyRunner(vec, copy.deepcopy(train_cfg), log_dir=str(run_dir / "tb"), device="cpu")
+
+        def save(path: str, infos: dict | None = None) -> None:
+            """OnPolicyRunner.save's dict, written as checkpoints/iter_N.pt + latest.pt instead of log_dir/model_N.pt."""
+            state = runner.alg.save()
+            state["iter"], state["infos"] = runner.current_learning_iteration, infos
+            save_ppo_lag_checkpoint(run_dir / "checkpoints", env, config.network, p.gamma, run_dir.name, state)
+
+        runner.save = save  # the runner calls self.save(...) every save_interval iterations and after the last
         try:
             runner.learn(num_learning_iterations=run_cfg.iterations)
         except KeyboardInterrupt:
             interrupted = True
-            runner.save(str(run_dir / "rsl_rl" / f"model_{runner.current_learning_iteration}.pt"))
+            if runner.current_learning_iteration is not None:
+                runner.save("")
             runner.logger.stop_logging_writer()
         finally:
             log.close()
@@ -152,7 +169,7 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
         "algo": "ppo-lag", "task": env.task, "iterations": vec.iteration,
         "env_steps": vec.iteration * run_cfg.num_envs * run_cfg.steps_per_env, "wall_time_s": wall,
         "multipliers": dict(zip(names, multipliers.values.tolist())), "interrupted": interrupted,
-        "checkpoint": str(checkpoint.relative_to(run_dir)) if checkpoint else None,
+        "checkpoint": str(checkpoint.relative_to(run_dir)) if checkpoint else None, "run_dir": str(run_dir),
     }
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     if interrupted:
@@ -185,6 +202,8 @@ def train_ppo_lag(task: str | None = None, iterations: int | None = None, num_en
 def main_from_train_args(args: Any) -> int:
     """`legged-cmorl train --algo ppo-lag ...`: the runner CLI's parsed arguments (task, iterations, num_envs, seed,
     run_dir, resume, force, overrides, no_progress). Returns the exit status."""
+    from legged_cmorl.runner.next_steps import next_commands_text
+
     if getattr(args, "resume", None) is not None:
         print("error: --resume: the ppo-lag baseline cannot continue a run (rsl_rl's runner restarts its episodes "
               "and logger); start a new one", file=sys.stderr)
@@ -199,8 +218,11 @@ def main_from_train_args(args: Any) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted; the last rsl_rl checkpoint is in the run folder's rsl_rl/", file=sys.stderr)
+        print("interrupted; the last checkpoint is the run folder's checkpoints/latest.pt", file=sys.stderr)
         return 130
+    run_dir = Path(summary["run_dir"])
+    where = run_dir / summary["checkpoint"] if summary["checkpoint"] else "none"
     print(f"done: {summary['iterations']} iterations, {summary['env_steps']} env steps in "
-          f"{summary['wall_time_s']:.1f} s; checkpoint {summary['checkpoint']}", file=sys.stderr)
+          f"{summary['wall_time_s']:.1f} s; checkpoint {where}", file=sys.stderr)
+    print(next_commands_text(run_dir), file=sys.stderr)
     return 0

@@ -109,7 +109,8 @@ def subject_from_rsl_rl(
     task_overrides: dict[str, Any] | None = None,
     algo: str = "ppo-lag",
 ) -> EvalSubject:
-    """A stock rsl_rl `OnPolicyRunner` checkpoint (`model_N.pt`) trained on `legged_cmorl.envs.RslRlVecEnv`.
+    """A stock rsl_rl `OnPolicyRunner` checkpoint (`model_N.pt`, or a ppo-lag checkpoint holding one as
+    `rsl_rl_state`) trained on `legged_cmorl.envs.RslRlVecEnv`.
 
     rsl_rl rebuilds its actor from the runner's `train_cfg` (the dict it was trained with), so that is needed
     alongside the file. The actor reads the adapter's observation group "policy" = [obs, w]; its deterministic
@@ -131,6 +132,8 @@ def subject_from_rsl_rl(
     runner = OnPolicyRunner(RslRlVecEnv(env), copy.deepcopy(train_cfg), log_dir=None, device="cpu")
     try:
         loaded = torch.load(path, map_location="cpu", weights_only=False)
+        if isinstance(loaded, dict) and "rsl_rl_state" in loaded:  # a ppo-lag checkpoint of the project's format
+            loaded = loaded["rsl_rl_state"]
         if not isinstance(loaded, dict) or "actor_state_dict" not in loaded:
             raise CheckpointError(f"{path}: expected an rsl_rl checkpoint with 'actor_state_dict'")
         runner.alg.load(loaded, {"actor": True}, strict=True)
