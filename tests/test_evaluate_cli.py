@@ -271,3 +271,34 @@ def test_stand_share_is_checked_and_reachable_from_the_cli(run_dir: Path, tmp_pa
     settings = json.loads((tmp_path / "front.json").read_text())["settings"]
     assert settings["stand_share"] == 0.25 and settings["episode_weights"] == [0.75, 0.25]
     assert cli_main(["eval", str(run_dir), *FAST, "--stand-share", "-0.5", "--out", str(tmp_path)]) == 2
+
+
+def test_without_run_dir_the_shipped_policy_is_scored_into_a_user_folder(tmp_path: Path, capsys,
+                                                                         monkeypatch) -> None:
+    import hashlib
+
+    from legged_cmorl.io import default_mode
+    from legged_cmorl.policy import SHIPPED_POLICIES_DIR, shipped_policy_dir
+
+    def digest() -> dict[str, str]:
+        return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in SHIPPED_POLICIES_DIR.rglob("*")
+                if p.is_file()}
+
+    before = digest()
+    monkeypatch.chdir(tmp_path)
+    short = ["--grid", "2", "--episodes", "1", "--horizon", "0.3", "--stand-share", "0"]
+    assert cli_main(["eval", "--task", "biped", *short]) == 0
+    out = tmp_path / "runs" / "shipped-biped" / "eval"
+    assert json.loads((out / "front.json").read_text())["task"] == "biped"
+    assert {p.stat().st_mode & 0o777 for p in out.iterdir()} == {default_mode()}  # not mkstemp's 0600
+    assert "wrote runs/shipped-biped/eval/front.json" in capsys.readouterr().out
+    # The shipped folder given as RUN_DIR: the same user folder, never the package's eval/.
+    assert cli_main(["eval", str(shipped_policy_dir("quadruped")), *short]) == 0
+    assert (tmp_path / "runs" / "shipped-quadruped" / "eval" / "front.png").is_file()
+    capsys.readouterr()
+    inside = SHIPPED_POLICIES_DIR / "quadruped" / "eval"
+    assert cli_main(["eval", "--out", str(inside), *short]) == 2
+    assert "inside the installed package" in capsys.readouterr().err
+    assert cli_main(["eval", str(shipped_policy_dir("quadruped")), "--task", "biped", *short]) == 2
+    assert "--task picks a shipped policy" in capsys.readouterr().err
+    assert digest() == before

@@ -1,12 +1,16 @@
-"""`legged-cmorl eval RUN_DIR [--grid K] [--episodes E] [--stand-share S] [--json]`: score a run on a preference grid.
+"""`legged-cmorl eval [RUN_DIR] [--grid K] [--episodes E] [--stand-share S] [--json]`: score a run on a preference grid.
 
-Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and prints a table (or, with --json, the document).
+Writes front.json, front.png and constraints.png into RUN_DIR/eval (--out DIR elsewhere) and prints a table (or,
+with --json, the document). Without RUN_DIR it scores the policy shipped for --task; a policy inside the installed
+package (the shipped ones) is never written into: its default output is runs/shipped-<task>/eval in the current
+folder, and an --out inside the package is refused.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -37,7 +41,10 @@ def _command(text: str) -> list[float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (its checkpoints/latest.pt) or a .pt file")
+    parser.add_argument("run_dir", metavar="RUN_DIR", nargs="?", default=None,
+                        help="a run folder (its checkpoints/latest.pt) or a .pt file (default: the shipped policy)")
+    parser.add_argument("--task", default=None,
+                        help="without RUN_DIR: whose shipped policy to evaluate (default quadruped)")
     parser.add_argument("--grid", type=_int_at_least(2, "points per simplex edge"), default=None,
                         help="preference points per simplex edge (2 objectives: K points; 3: K(K+1)/2); "
                              "default 11 for 2 objectives, 6 for 3")
@@ -57,8 +64,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="envs per batch; bigger grids run in chunks (default 1024)")
     parser.add_argument("--domain-randomization", action="store_true",
                         help="evaluate with the task's domain randomisation on (off by default)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN_DIR/eval)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default RUN_DIR/eval; for a shipped policy runs/shipped-<task>/eval)")
     parser.add_argument("--json", action="store_true", help="print the front.json document instead of a table")
+
+
+def output_folder(run_dir: Path | None, task: str, out: Path | None) -> Path:
+    """Where the evaluation goes: `out`, else RUN_DIR/eval; never into the installed package (the shipped policies
+    are tracked files there): a policy inside it defaults to runs/shipped-<task>/eval, an `out` inside it is refused."""
+    package = Path(__file__).resolve().parents[1]
+    if out is not None:
+        if Path(out).resolve().is_relative_to(package):
+            raise ValueError(f"--out {out}: inside the installed package ({package}); choose a folder of your own")
+        return Path(out)
+    if run_dir is None:
+        raise ValueError("--out: expected an output folder (the checkpoint has no run folder)")
+    if Path(run_dir).resolve().is_relative_to(package):
+        return Path("runs") / f"shipped-{task}" / "eval"
+    return Path(run_dir) / "eval"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -71,11 +94,19 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.evaluate.subjects import subject_from_run
 
     try:
+        source = args.run_dir
+        if source is None:
+            from legged_cmorl.policy import shipped_policy_dir
+
+            source = shipped_policy_dir(args.task or "quadruped")
+        elif args.task is not None:
+            raise ValueError("--task picks a shipped policy; with a RUN_DIR its task is the run's")
         # Every method is scored by the same code: rsl_rl baseline runs get their own loader, nothing else differs.
-        if is_baseline_run(args.run_dir):
-            subject = subject_from_baseline_run(args.run_dir)
+        if is_baseline_run(source):
+            subject = subject_from_baseline_run(source)
         else:
-            subject = subject_from_run(args.run_dir)
+            subject = subject_from_run(source)
+        out_dir = output_folder(subject.run_dir, subject.task, args.out)
         commands = None
         episodes = args.episodes
         if args.command:
@@ -88,7 +119,6 @@ def main(args: argparse.Namespace) -> int:
             stand_share=args.stand_share,
         )
         report = evaluate(subject, grid=args.grid, config=config)
-        out_dir = args.out if args.out is not None else subject.run_dir / "eval"
         paths = write_outputs(report, out_dir)
     except (CheckpointError, ValueError) as exc:
         print(f"legged-cmorl eval: error: {exc}", file=sys.stderr)
@@ -98,4 +128,6 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(format_table(report))
         print("wrote " + ", ".join(str(p) for p in paths.values()))
+        if subject.run_dir is not None and out_dir == subject.run_dir / "eval":
+            print(f"next: legged-cmorl explore {shlex.quote(str(subject.run_dir))}  # the front beside the live robot")
     return 0
