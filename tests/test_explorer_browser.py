@@ -291,3 +291,54 @@ def test_choosing_a_front_point_moves_the_sliders(app, browser):
     browser.wait_for("document.body.innerText.includes('w = (0.25, 0.75)')")
     assert float(_slider(browser, "Trade-off")["input"]) == pytest.approx(0.75)
     browser.screenshot(ARTIFACTS / "explorer_front_pick.png")
+
+
+READOUT_BOX = """(() => {
+  const e = document.querySelector('.cmorl-readout');
+  if (!e || !e.innerText.includes('achieved')) return null;
+  for (let p = e.parentElement; p; p = p.parentElement) { if (p.scrollTop) p.scrollTop = 0; }  // the panel's top
+  const r = e.getBoundingClientRect();
+  const cell = k => e.querySelector(`[data-key="${k}"]`).innerText;
+  return {top: r.top, bottom: r.bottom, fold: window.innerHeight, text: e.innerText,
+          values: [cell('commanded-0'), cell('achieved-0'), cell('achieved-1'), cell('achieved-2'), cell('power')]};
+})()"""
+OBJECTIVE_PLOT = """(() => {
+  const plot = Array.from(document.querySelectorAll('.uplot')).find(u => u.innerText.includes('Objectives per step'));
+  if (!plot) return null;
+  plot.scrollIntoView({block: 'center'});
+  const r = plot.querySelector('.u-over').getBoundingClientRect();
+  return {x: r.left + 0.7 * r.width, y: r.top + 0.5 * r.height};
+})()"""
+TIME_LEGEND = """(() => {
+  const plot = Array.from(document.querySelectorAll('.uplot')).find(u => u.innerText.includes('Objectives per step'));
+  const value = plot.querySelector('.u-legend .u-series .u-value');
+  return value ? value.innerText : null;
+})()"""
+
+
+def test_readout_sits_above_the_fold_and_shows_the_servers_numbers(app, browser):
+    browser.wait_for(f"{READOUT_BOX} !== null", timeout=40)
+    app._set_paused(True)  # frozen history: the page must then show exactly the server's readout
+    try:
+        time.sleep(2.0 / app.config.plot_hz)  # the paused state's readout reaches the page
+        server = app.readout()
+        expected = [f"{server.commanded[0]:+.2f}", *(f"{v:+.2f}" for v in server.achieved),
+                    f"{server.power_w:.0f} W"]
+        wanted = json.dumps(json.dumps(expected, separators=(",", ":")))  # as JSON.stringify writes it
+        box = browser.wait_for(f"(() => {{ const b = {READOUT_BOX}; return b && JSON.stringify(b.values) === "
+                               f"{wanted} ? b : null; }})()", timeout=20)
+        assert 0 <= box["top"] < box["bottom"] <= box["fold"], box  # visible without scrolling
+        assert float(box["values"][0]) == pytest.approx(float(app.gui_vx.value))  # commanded = the slider
+        assert "mechanical power" in box["text"] and "commanded" in box["text"]
+        browser.screenshot(ARTIFACTS / "explorer_readout.png")
+    finally:
+        app._set_paused(False)
+
+
+def test_live_plots_read_seconds_not_dates(app, browser):
+    where = _settled(browser, OBJECTIVE_PLOT)
+    browser.call("Input.dispatchMouseEvent", type="mouseMoved", x=where["x"], y=where["y"])
+    shown = browser.wait_for(f"(() => {{ const v = {TIME_LEGEND}; return v && v !== '--' ? v : null; }})()")
+    seconds = float(shown)  # a date ("1/1/70 12:01am") would not parse
+    history = [r.sim_time for r in list(app.sim.history)]
+    assert 0.0 <= seconds <= app.sim.sim_time + 1.0 and (not history or seconds >= history[0] - 5.0)

@@ -24,6 +24,7 @@ import viser
 
 from apps.explorer import simplex
 from apps.explorer.frontplot import front_image
+from apps.explorer.readouts import SECONDS_AXIS, readout_html, tracking_readout
 from apps.explorer.recording import StateBuffer, write_video
 from apps.explorer.render import RenderThread, SideCamera
 from apps.explorer.runs import LoadedRun
@@ -114,8 +115,11 @@ class ExplorerApp:
         gui.configure_theme(control_width="large", show_share_button=False)
         # Fixed height: a status that grows and shrinks would shift every control under the user's pointer.
         self.gui_status = gui.add_html(self._status_html("Starting…"))
+        # Above the fold, beside the sliders: what the robot achieves against what it is told, and its power.
+        self.gui_readout = gui.add_html(readout_html(None))
 
-        with gui.add_folder("Run"):
+        # Folded with one run (nothing to choose), so the sliders come up under the readout, above the fold.
+        with gui.add_folder("Run", expand_by_default=len(self.runs) > 1):
             self.gui_run = gui.add_dropdown("Run", tuple(r.name for r in self.runs), initial_value=self.run.name,
                                             disabled=len(self.runs) < 2)
             self.gui_run_info = gui.add_markdown(self._run_info())
@@ -178,9 +182,9 @@ class ExplorerApp:
             self.gui_constraints = gui.add_html(self._constraint_html())
             self.gui_obj_plot = gui.add_uplot(*self._objective_plot_data(),
                                               title="Objectives per step (robot being edited)",
-                                              aspect=2.0)
+                                              aspect=2.0, scales=SECONDS_AXIS)
             self.gui_contact_plot = gui.add_uplot(*self._contact_plot_data(), title="Foot contact vs gait "
-                                                  "reference (dashed)", aspect=2.0)
+                                                  "reference (dashed)", aspect=2.0, scales=SECONDS_AXIS)
 
         with gui.add_folder("CP front"):
             self.gui_front_note = gui.add_markdown("")
@@ -327,7 +331,11 @@ class ExplorerApp:
         # Back to "—" so the same point can be chosen again later; the plot's ring shows where w now is.
         self._synced(lambda: setattr(self.gui_front_pick, "value", "—"))
 
-    # ---- live plots
+    # ---- live plots and readouts
+    def readout(self):
+        """Commanded vs achieved velocity and power of the robot being edited, over the last second."""
+        return tracking_readout(self.sim.history, min(self.selected_lane, self.sim.lanes - 1), self.sim.control_dt)
+
     def _objective_plot_data(self):
         history = list(self.sim.history)[-PLOT_STEPS:]
         lane = min(self.selected_lane, self.sim.lanes - 1)
@@ -391,6 +399,7 @@ class ExplorerApp:
         self.gui_contact_plot.data = data
         self.gui_constraints.content = self._constraint_html()
         self.gui_status.content = self._status_text()
+        self.gui_readout.content = readout_html(self.readout())
         self.gui_w.content = self._w_text()
 
     # ------------------------------------------------------------------ recording

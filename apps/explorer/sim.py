@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from apps.explorer import simplex
+from legged_cmorl.envs import terms
 from legged_cmorl.policy import TrainedPolicy
 
 LIVE_OVERRIDES = {"resample_commands": False, "randomize": False, "episode_length_s": 3600.0}
@@ -34,6 +35,9 @@ class StepRecord:
     costs: np.ndarray  # [lanes, M]
     contacts: np.ndarray  # [lanes, F] bool
     stance_reference: np.ndarray  # [lanes, F] bool
+    command: np.ndarray  # [lanes, 3] the (vx, vy, yaw rate) each robot was told, base frame
+    velocity: np.ndarray  # [lanes, 3] the (vx, vy, yaw rate) it did, base frame, after the step
+    power: np.ndarray  # [lanes] W, mechanical power sum_j |tau_j qdot_j| of the step
 
 
 class LiveSim:
@@ -119,6 +123,7 @@ class LiveSim:
         # The whole step holds the lock: GUI threads that set commands or reset must not touch the env mid-step.
         with self.lock:
             w = self.preferences.astype(np.float32)
+            command = np.array(self.env.commands, dtype=np.float64)
             try:
                 actions = self.policy.act(self.obs, w)
                 obs, objectives, costs, terminated, truncated, info = self.env.step(actions)
@@ -144,9 +149,12 @@ class LiveSim:
         self.steps += 1
         self.version += 1
         self.sim_time += self.control_dt
+        qpos, qvel = np.asarray(self.env.qpos, np.float64), np.asarray(self.env.qvel, np.float64)
+        velocity = np.concatenate([terms.base_lin_vel(qpos, qvel)[:, :2], terms.base_ang_vel(qvel)[:, 2:3]], axis=1)
         record = StepRecord(self.sim_time, np.asarray(objectives, np.float64), np.asarray(costs, np.float64),
                             np.asarray(self.env.foot_contacts, bool).copy(),
-                            np.asarray(self.env.stance_reference, bool).copy())
+                            np.asarray(self.env.stance_reference, bool).copy(), command, velocity,
+                            np.asarray(info.get("power", np.zeros(self.lanes)), np.float64).copy())
         self.history.append(record)
         return record
 
