@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml setup.py Makefile
 	then echo "torch: keeping $$($(PY) -c 'import torch; print(torch.__version__)') already in $(VENV)"; \
 	else echo "$(PIP) install torch==$(TORCH_VERSION) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))"; \
 	     $(PIP) install --quiet "torch==$(TORCH_VERSION)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)); fi
-	$(PY) -c "import torch; print('torch==' + torch.__version__)" > $(TORCH_CONSTRAINT)
+	$(PY) -W ignore -c "import torch; print('torch==' + torch.__version__)" > $(TORCH_CONSTRAINT)
 	$(PIP) install --quiet -c $(TORCH_CONSTRAINT) -e ".[dev]"
 	touch $(STAMP)
 
