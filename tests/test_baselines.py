@@ -249,3 +249,17 @@ def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys)
     assert "--resume" in capsys.readouterr().err
     bad = parser.parse_args(["--algo", "ppo-lag", "--run-dir", str(tmp_path / "b"), "--set", "ppo_lag.gamma=2"])
     assert main_from_train_args(bad) == 2 and "ppo_lag.gamma" in capsys.readouterr().err
+
+
+def test_saving_checkpoints_does_not_change_the_ppo_lag_run(tmp_path: Path) -> None:
+    """Writing checkpoints (the actor conversion included) leaves torch's generator, and so training, as it was."""
+    rows = {}
+    for interval in (1, 100):
+        run_dir = tmp_path / f"every-{interval}"
+        train_ppo_lag("quadruped", iterations=3, num_envs=8, seed=2, run_dir=run_dir, console=None,
+                      overrides=["run.steps_per_env=8", f"run.save_interval={interval}"])
+        rows[interval] = [{k: v for k, v in json.loads(line).items() if "time" not in k}
+                          for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert len(list((tmp_path / "every-1" / "checkpoints").glob("iter_*.pt"))) == 3
+    assert len(list((tmp_path / "every-100" / "checkpoints").glob("iter_*.pt"))) == 2  # rsl_rl: it 0 and the last
+    assert rows[1] == rows[100]

@@ -21,8 +21,12 @@ from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
 
 def universal_actor_state(actor_state: dict[str, torch.Tensor], obs_dim: int, num_objectives: int,
                           action_dim: int, network: NetworkConfig) -> dict[str, torch.Tensor]:
-    """The `UniversalActor` state_dict computing what the rsl_rl `MLPModel` actor with `actor_state` computes."""
-    actor = build_actor(obs_dim, num_objectives, action_dim, network)
+    """The `UniversalActor` state_dict computing what the rsl_rl `MLPModel` actor with `actor_state` computes.
+
+    Called while rsl_rl trains: the template actor is built under a forked torch RNG, since its initialisation
+    would otherwise consume the global generator PPO samples from and change the rest of the run."""
+    with torch.random.fork_rng(devices=[]):
+        actor = build_actor(obs_dim, num_objectives, action_dim, network)
     eps = float(actor.normalizer.eps)
     mean, std = actor_state["obs_normalizer._mean"], actor_state["obs_normalizer._std"]
     state = {k: v.clone() for k, v in actor.state_dict().items()}
