@@ -123,7 +123,8 @@ def subject_from_rsl_rl(
     task_overrides: dict[str, Any] | None = None,
     algo: str = "ppo-lag",
 ) -> EvalSubject:
-    """A stock rsl_rl `OnPolicyRunner` checkpoint (`model_N.pt`) trained on `legged_cmorl.envs.RslRlVecEnv`.
+    """A stock rsl_rl `OnPolicyRunner` checkpoint (`model_N.pt`, or a ppo-lag checkpoint holding one as
+    `rsl_rl_state`) trained on `legged_cmorl.envs.RslRlVecEnv`.
 
     rsl_rl rebuilds its actor from the runner's `train_cfg` (the dict it was trained with), so that is needed
     alongside the file. The actor reads the adapter's observation group "policy" = [obs, w]; its deterministic
@@ -141,6 +142,8 @@ def subject_from_rsl_rl(
     if not path.is_file():
         raise CheckpointError(f"{path}: no such rsl_rl checkpoint file")
     loaded = safe_torch_load(path)
+    if isinstance(loaded, dict) and "rsl_rl_state" in loaded:  # a ppo-lag checkpoint of the project's format
+        loaded = loaded["rsl_rl_state"]
     if not isinstance(loaded, dict) or not isinstance(loaded.get("actor_state_dict"), dict):
         raise CheckpointError(f"{path}: expected an rsl_rl checkpoint with 'actor_state_dict'")
     check_finite_weights(loaded["actor_state_dict"], f"{path}: actor_state_dict")

@@ -44,6 +44,7 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
 
 
 def main(args: argparse.Namespace) -> int:
+    from legged_cmorl.runner.next_steps import next_commands_text
     from legged_cmorl.runner.session import RunDirError, Session
 
     if args.algo == "ppo-lag":  # stock rsl_rl PPO-Lagrangian: its own runner (legged_cmorl.baselines)
@@ -82,6 +83,7 @@ def main(args: argparse.Namespace) -> int:
     if report_faults(session.fault_shares(), where):
         return 1
     print(f"done: {reached} iterations; checkpoint {where}", file=sys.stderr)
+    print(next_commands_text(session.run_dir), file=sys.stderr)
     return 0
 
 
