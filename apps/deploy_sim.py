@@ -89,6 +89,7 @@ class RobotState:
     """What the robot's sensors give each control step (on hardware: IMU orientation + gyro, joint encoders)."""
 
     base_quat: np.ndarray  # (w, x, y, z), base orientation in the world
+    base_lin_vel: np.ndarray  # m/s, base frame (on hardware: the state estimator's)
     base_ang_vel: np.ndarray  # rad/s, base frame (gyro)
     joint_pos: np.ndarray  # rad, joint_names order
     joint_vel: np.ndarray  # rad/s, joint_names order
@@ -102,6 +103,7 @@ def _projected_gravity(q: np.ndarray) -> np.ndarray:
 
 # term name -> raw value; `c` is the loop context: state, command, last_action, phase, default_pose.
 TERMS: dict[str, Callable[[dict], np.ndarray]] = {
+    "base_lin_vel": lambda c: c["state"].base_lin_vel,
     "base_ang_vel": lambda c: c["state"].base_ang_vel,
     "projected_gravity": lambda c: _projected_gravity(c["state"].base_quat),
     "command": lambda c: c["command"],
@@ -178,7 +180,11 @@ class SimRobot:
 
     def read(self) -> RobotState:
         q, v = self.data.qpos, self.data.qvel
-        return RobotState(base_quat=q[self.root_qpos + 3:self.root_qpos + 7].copy(),
+        quat = q[self.root_qpos + 3:self.root_qpos + 7].copy()
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        return RobotState(base_quat=quat,
+                          base_lin_vel=rot.reshape(3, 3).T @ v[self.root_dof:self.root_dof + 3],  # world -> base
                           base_ang_vel=v[self.root_dof + 3:self.root_dof + 6].copy(),  # MuJoCo: body frame
                           joint_pos=q[self.qpos_adr].copy(), joint_vel=v[self.dof_adr].copy())
 

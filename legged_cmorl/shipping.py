@@ -6,7 +6,8 @@ given no RUN_DIR (`legged_cmorl.policy.shipped_policy_dir`):
     config.json                 the run's exact training config (as written by `legged-cmorl train`)
     checkpoints/latest.pt       the policy only: the checkpoint without `trainer_state` (critics, optimisers,
                                 RNG streams and the 512-env physics state are what make a training checkpoint ~3 MB)
-    eval/front.json, front.png, constraints.png   the run's full evaluation (`legged-cmorl eval RUN_DIR`)
+    eval/front.json, front.png, constraints.png, tracking.json, tracking.png
+                                the run's full evaluation (`legged-cmorl eval RUN_DIR`)
     check.json                  a short evaluation (CHECK_SETTINGS) and what it measured; tests/test_shipped_policies
                                 re-runs it and requires the same constraint satisfaction
     REPRODUCE.md                the commands that produced all of the above
@@ -33,7 +34,7 @@ from legged_cmorl.runner.config import changed_settings
 # The short evaluation a shipped policy is checked with: a 5-point grid, 3 fixed walking commands and the stand
 # command at the task's share (stand_share None), 6 s each.
 CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0, "stand_share": None}
-EVAL_FILES = ("front.json", "front.png", "constraints.png")
+EVAL_FILES = ("front.json", "front.png", "constraints.png", "tracking.json", "tracking.png")
 
 
 def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:

@@ -140,7 +140,13 @@ def test_energy_matches_hand_stepped_mjdata():
             power += np.sum(np.abs(data.actuator_force * qdot))
         power /= env.substeps
         assert info["power"][0] == pytest.approx(power, rel=1e-5, abs=1e-6)
-        assert obj[0, 1] == pytest.approx(np.exp(-power / env.config.power_scale_w), rel=1e-5)
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, data.qpos[3:7])
+        v_base = rot.reshape(3, 3).T @ data.qvel[0:3]
+        cmd = env.commands[0].astype(np.float64)
+        error = np.sum((v_base[:2] - cmd[:2]) ** 2) + (data.qvel[5] - cmd[2]) ** 2
+        expected = np.exp(-power / env.config.power_scale_w - error / env.config.tracking_sigma2)
+        assert obj[0, 1] == pytest.approx(expected, rel=1e-5)
     np.testing.assert_allclose(env.qpos[0], data.qpos, atol=1e-6)  # same physics, not just the same formula
     assert info["power"][0] > 1.0  # random actions do work
 
@@ -259,11 +265,13 @@ def test_observation_terms_follow_documented_formulas():
     qpos[0, 3:7] = np.roll(rot.as_quat(), 1)  # scipy (x, y, z, w) -> MuJoCo (w, x, y, z)
     qpos[0, env._qadr] = env.default_pose + 0.1
     qvel = np.zeros((1, env.model.nv))
+    qvel[0, 0:3] = [0.3, -0.2, 0.1]  # world frame
     qvel[0, 3:6] = [0.4, -0.8, 1.2]
     qvel[0, env._vadr] = 2.0
     env.set_state(qpos, qvel)
     obs = env.observe()[0]
     t = {term.name: obs[term.start:term.stop] / np.array(term.scale) for term in env.obs_layout}
+    np.testing.assert_allclose(t["base_lin_vel"], rot.inv().apply([0.3, -0.2, 0.1]), atol=1e-6)
     np.testing.assert_allclose(t["base_ang_vel"], [0.4, -0.8, 1.2], rtol=1e-6)
     np.testing.assert_allclose(t["projected_gravity"], rot.inv().apply([0, 0, -1.0]), atol=1e-6)
     np.testing.assert_allclose(t["command"], [0.5, 0.0, -0.2], atol=1e-6)
@@ -271,7 +279,7 @@ def test_observation_terms_follow_documented_formulas():
     np.testing.assert_allclose(t["joint_vel"], 2.0, rtol=1e-6)
     np.testing.assert_allclose(t["last_action"], 0.0)
     np.testing.assert_allclose(t["gait_phase"], [0.0, 1.0], atol=1e-7)  # t = 0 at an episode's start
-    assert [term.name for term in env.obs_layout] == ["base_ang_vel", "projected_gravity", "command", "joint_pos",
+    assert [term.name for term in env.obs_layout] == ["base_lin_vel", "base_ang_vel", "projected_gravity", "command", "joint_pos",
                                                       "joint_vel", "last_action", "gait_phase"]
 
 

@@ -75,7 +75,19 @@ def test_power_energy_and_smoothness():
     qd = np.array([[[2.0, 1.0], [-1.0, 5.0]]])
     power = terms.joint_power(tau, qd)
     assert power[0] == pytest.approx(((2 + 2) + (3 + 0)) / 2)
-    assert terms.energy_efficiency(np.array([0.0, 100.0]), 100.0) == pytest.approx([1.0, np.exp(-1)])
+    # at the commanded motion it is exp(-P / scale); each tracking error costs as in velocity_tracking's kernels
+    still, cmd = np.zeros((3, 3)), np.zeros((3, 3))
+    lin = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.3, -0.4, 0.0]])
+    ang = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]])
+    p = np.array([0.0, 100.0, 50.0])
+    assert terms.energy_efficiency(p, 100.0, still, still, cmd, 0.25) == pytest.approx([1.0, np.exp(-1), np.exp(-0.5)])
+    assert terms.energy_efficiency(p, 100.0, lin, ang, cmd, 0.25) == pytest.approx(
+        [1.0, np.exp(-1 - 0.25 / 0.25), np.exp(-0.5 - 0.25 / 0.25)])
+    # standing still is not the optimum of a walking command: a robot at the command with some power beats it
+    walk = np.array([[1.0, 0.0, 0.0]])
+    at_command = terms.energy_efficiency(np.array([60.0]), 100.0, walk, np.zeros((1, 3)), walk, 0.25)
+    standing = terms.energy_efficiency(np.array([4.0]), 100.0, np.zeros((1, 3)), np.zeros((1, 3)), walk, 0.25)
+    assert at_command[0] > 10 * standing[0]
     a = np.array([[0.0, 0.0], [1.0, -1.0]])
     assert terms.smoothness(a, np.zeros_like(a), 0.1) == pytest.approx([1.0, np.exp(-10.0)])
 

@@ -34,7 +34,8 @@ def test_shipped_policy_is_small_and_loads_for_its_task(task):
     for _ in range(10):
         obs, objectives, costs, terminated, truncated, info = env.step(policy.act(obs, w))
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(objectives))
-    for name in ("config.json", "REPRODUCE.md", "eval/front.json", "eval/front.png", "eval/constraints.png"):
+    for name in ("config.json", "REPRODUCE.md", "eval/front.json", "eval/front.png", "eval/constraints.png",
+                 "eval/tracking.json", "eval/tracking.png"):
         assert (folder / name).is_file(), name
 
 
@@ -58,3 +59,23 @@ def test_shipped_reproduce_command_restates_the_settings_that_differ_from_todays
     folder = shipped_policy_dir(task)
     config = json.loads((folder / "config.json").read_text())
     assert train_command(task, config) in (folder / "REPRODUCE.md").read_text()
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_shipped_policy_still_walks_as_its_tracking_evaluation_records(task):
+    """Both ends of the slider, re-run on the forward commands: the achieved velocities of eval/tracking.json
+    (deterministic: no randomisation, every robot starts from the same state, so any subset reproduces exactly)."""
+    from legged_cmorl.evaluate.subjects import subject_from_run
+    from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking
+
+    folder = shipped_policy_dir(task)
+    recorded = json.loads((folder / "eval" / "tracking.json").read_text())
+    ends = [recorded["points"][0], recorded["points"][-1]]
+    subject = subject_from_run(folder)
+    config = TrackingConfig(**{k: recorded["config"][k] for k in ("horizon_s", "settle_s", "robots", "seed")})
+    now = evaluate_tracking(subject.policy, subject.make_env, np.array([p["preference"] for p in ends]), config)
+    forward = [i for i, c in enumerate(recorded["commands"]) if c["command"][0] > 0 and not any(c["command"][1:])]
+    for old, new in zip(ends, now["points"]):
+        for i in forward:
+            np.testing.assert_allclose(new["commands"][i]["achieved"], old["commands"][i]["achieved"], atol=1e-6)
+            assert new["commands"][i]["fell"] == old["commands"][i]["fell"]

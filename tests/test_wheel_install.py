@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from legged_cmorl.envs import make
+
 REPO = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "setup.py", "README.md", "legged_cmorl", "apps", "robots")
 
@@ -79,4 +81,5 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_a_task(tmp_path):
     out = json.loads(_run([str(python), "-c", STEP], work, env).strip().splitlines()[-1])
     assert out["package"].startswith(purelib) and out["robots"] == str(Path(purelib) / "legged_cmorl" / "robots" /
                                                                        "assets")
-    assert out["obs"] == [47] and out["reward"] == [2] and out["cost"] == [3] and out["max_episode_steps"] == 1000
+    assert out["obs"] == [make("quadruped").obs_dim] and out["reward"] == [2] and out["cost"] == [3]
+    assert out["max_episode_steps"] == 1000

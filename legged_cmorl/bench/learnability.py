@@ -24,17 +24,20 @@ from typing import Any
 
 import numpy as np
 
+from legged_cmorl.argtypes import int_in_range
+from legged_cmorl.argtypes import seed as seed_arg
+
 LIN_TOLERANCE = {"quadruped": 0.1, "biped": 0.15}  # m/s per linear axis (the locomotion targets)
 YAW_TOLERANCE = 0.15  # rad/s
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="quadruped")
-    parser.add_argument("--iterations", type=int, default=None,
+    parser.add_argument("--iterations", type=int_in_range(1), default=None,
                         help="PPO iterations (default: the task's default training length)")
-    parser.add_argument("--num-envs", type=int, default=512)
-    parser.add_argument("--steps", type=int, default=24, help="steps per env per iteration")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-envs", type=int_in_range(1), default=512)
+    parser.add_argument("--steps", type=int_in_range(1), default=24, help="steps per env per iteration")
+    parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a ppo-lag config override (as `legged-cmorl train --algo ppo-lag --set`), repeatable")
     parser.add_argument("--json", action="store_true", help="print one JSON object")

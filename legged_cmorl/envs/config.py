@@ -24,7 +24,8 @@ class TaskConfig:
 
     # Objective scales.
     tracking_sigma2: float = 0.25  # (m/s)^2 and (rad/s)^2, width of the exp() tracking kernels
-    power_scale_w: float = 100.0  # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w)
+    # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w - tracking error / tracking_sigma2)
+    power_scale_w: float = 100.0
     smoothness_scale: float = 0.1  # smoothness = exp(-mean (a - a_prev)^2 / smoothness_scale)
 
     # Commands (ranges come from the robot spec unless overridden here).

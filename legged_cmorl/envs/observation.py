@@ -1,5 +1,9 @@
 """The policy observation: a pure function of (qpos, qvel, command, last action, gait phase).
 
+The base's linear velocity is observed (as legged_gym and MuJoCo Playground's joystick tasks do; on hardware a
+state estimator provides it): without it a policy must infer its own speed from one step of joint velocities, and
+stock PPO on velocity tracking alone then learned one gait whatever the command (docs/tasks.md).
+
 A robot's computer rebuilds it from its own sensors and `policy.json` alone (docs/tasks.md gives each term's
 formula): obs = concat(raw_term_1, raw_term_2, ...) * scale, term by term in `obs_layout` order.
 """
@@ -10,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legged_cmorl.envs.terms import base_ang_vel, projected_gravity
+from legged_cmorl.envs.terms import base_ang_vel, base_lin_vel, projected_gravity
 
 
 @dataclass(frozen=True)
@@ -23,6 +27,7 @@ class ObsTerm:
 
 # name, size function (of the number of joints), per-element scale
 _TERMS: tuple[tuple[str, str, float | tuple[float, ...]], ...] = (
+    ("base_lin_vel", "3", 2.0),  # m/s, base frame
     ("base_ang_vel", "3", 0.25),  # rad/s, body frame (gyro)
     ("projected_gravity", "3", 1.0),  # unit vector, body frame
     ("command", "3", (2.0, 2.0, 0.25)),  # vx, vy (m/s), yaw rate (rad/s)
@@ -61,6 +66,7 @@ class ObservationBuilder:
         raw = np.empty((n, self.dim), dtype=np.float64)
         angle = 2.0 * np.pi * phase
         parts = (
+            base_lin_vel(qpos, qvel),
             base_ang_vel(qvel),
             projected_gravity(qpos[:, 3:7]),
             commands,

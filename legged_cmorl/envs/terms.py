@@ -83,11 +83,17 @@ def is_standing(commands: np.ndarray, threshold: float) -> np.ndarray:
 # Objectives (higher is better, bounded per step)
 
 
+def tracking_error_sq(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(|v_xy - v_cmd|^2, (w_z - w_cmd)^2) per env, base-frame velocities against (vx, vy, yaw_rate) commands."""
+    err_lin = np.sum(np.square(lin_vel_b[:, :2] - commands[:, :2]), axis=1)
+    err_yaw = np.square(ang_vel_b[:, 2] - commands[:, 2])
+    return err_lin, err_yaw
+
+
 def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray, sigma2: float = 0.25
                       ) -> np.ndarray:
     """exp(-|v_xy - v_cmd|^2 / sigma2) + 0.5 exp(-(w_z - w_cmd)^2 / sigma2), in (0, 1.5]; base-frame velocities."""
-    err_lin = np.sum(np.square(lin_vel_b[:, :2] - commands[:, :2]), axis=1)
-    err_yaw = np.square(ang_vel_b[:, 2] - commands[:, 2])
+    err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
     return np.exp(-err_lin / sigma2) + 0.5 * np.exp(-err_yaw / sigma2)
 
 
@@ -100,9 +106,18 @@ def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray
     return power.mean(axis=1) if power.ndim == 2 else power
 
 
-def energy_efficiency(power: np.ndarray, power_scale: float) -> np.ndarray:
-    """exp(-power / power_scale), in (0, 1]: 1 at zero joint power, 1/e at `power_scale` watts."""
-    return np.exp(-power / power_scale)
+def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarray, ang_vel_b: np.ndarray,
+                      commands: np.ndarray, sigma2: float) -> np.ndarray:
+    """Efficiency of doing what was commanded: exp(-power / power_scale - tracking error / sigma2), in (0, 1].
+
+    The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2, as in `velocity_tracking`. Power alone would make standing
+    still this objective's optimum whatever the command, so the slider's energy end would stand; with the error
+    in, the energy end follows the command loosely and cheaply: it gives up speed only where a watt saved is worth
+    more than the tracking lost (log-derivatives: d error / sigma2 against d power / power_scale). A stand command
+    (all zeros) asks for standing still at the least power.
+    """
+    err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
+    return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
 
 
 def smoothness(action: np.ndarray, last_action: np.ndarray, scale: float) -> np.ndarray:
@@ -149,7 +164,8 @@ ObjectiveFn = Callable[[StepContext], np.ndarray]
 
 OBJECTIVES: dict[str, ObjectiveFn] = {
     "velocity_tracking": lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2),
-    "energy_efficiency": lambda c: energy_efficiency(c.power, c.config.power_scale_w),
+    "energy_efficiency": lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b,
+                                                     c.commands, c.config.tracking_sigma2),
     "smoothness": lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale),
 }
 
