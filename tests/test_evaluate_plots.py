@@ -53,7 +53,7 @@ def test_the_shipped_fronts_are_drawn_with_no_label_over_another(task):
     (labels,) = _assert_labels_apart(fig)
     # Every point is named by one label: its own, or the range label of the points drawn on top of it.
     shown = " ".join(text for text, _ in labels)
-    assert "(1.00,0.00)" in shown and "–" in shown  # the energy end crowds, so a range label names it
+    assert "(1.00,0.00)" in shown or "1.00–" in shown or "–1.00" in shown  # the velocity end is named
     plt.close(fig)
 
 

@@ -13,7 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps" / "explorer"
 from untrained import write_untrained_run  # noqa: E402
 
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
-from legged_cmorl.evaluate.evaluation import evaluate, write_outputs  # noqa: E402
+from legged_cmorl.evaluate.evaluation import evaluate, evaluate_tracking_grid, write_outputs, write_tracking  # noqa: E402
+from legged_cmorl.evaluate.tracking import TrackingConfig  # noqa: E402
 from legged_cmorl.evaluate.rollout import RolloutConfig  # noqa: E402
 from legged_cmorl.evaluate.subjects import subject_from_run  # noqa: E402
 from legged_cmorl.io import default_mode  # noqa: E402
@@ -30,6 +31,8 @@ def _evaluated_run(tmp_path: Path) -> Path:
                                                          "num_envs": 512, "seed": 0}}))
     report = evaluate(subject_from_run(run), grid=2, config=RolloutConfig(episodes=1, horizon_s=0.5))
     write_outputs(report, run / "eval")
+    tracking = evaluate_tracking_grid(subject_from_run(run), grid=2, config=TrackingConfig(horizon_s=0.5, settle_s=0.2))
+    write_tracking(tracking, run / "eval")
     return run
 
 
@@ -39,7 +42,7 @@ def test_ship_writes_a_small_policy_only_folder_that_loads_and_whose_check_rerun
     assert folder == tmp_path / "policies" / "quadruped"
     names = sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
     assert names == ["REPRODUCE.md", "check.json", "checkpoints/latest.pt", "config.json", "eval/constraints.png",
-                     "eval/front.json", "eval/front.png"]
+                     "eval/front.json", "eval/front.png", "eval/tracking.json", "eval/tracking.png"]
     shipped = load_checkpoint(folder)
     assert "trainer_state" not in shipped
     shipped, trained = folder / "checkpoints" / "latest.pt", run / "checkpoints" / "latest.pt"

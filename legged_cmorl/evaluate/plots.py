@@ -56,7 +56,7 @@ LABEL_MERGE_PX = 12.0  # points closer than this on the figure share one label (
 LABEL_SPOTS = ((4, 4, "left", "bottom"), (4, -4, "left", "top"), (-4, 4, "right", "bottom"),
                (-4, -4, "right", "top"), (0, 8, "center", "bottom"), (0, -8, "center", "top"),
                (10, 0, "left", "center"), (-10, 0, "right", "center"))
-LABEL_DISTANCES = (1.0, 3.0, 5.0)
+LABEL_DISTANCES = (1.0, 3.0, 5.0, 8.0, 12.0, 18.0, 26.0)
 
 
 def _clusters(xy: np.ndarray, radius: float) -> list[list[int]]:
@@ -162,7 +162,7 @@ def front_figure(report: dict[str, Any]) -> "plt.Figure":
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))  # long tick labels of close points overlap
         ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(6))
         ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, frameon=False)  # off the points
     colorbar = fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=axes[0].tolist())
     colorbar.set_label(f"preference w[{names[0]}]")
     for ax, (a, b) in zip(axes[0], pairs):  # after the layout is final: labels are placed in screen space

@@ -52,25 +52,37 @@ def run_dir_of(checkpoint: Path) -> Path:
     return parent.parent if parent.name == "checkpoints" else parent
 
 
-def checked_run_config(checkpoint: Path, meta: dict[str, Any]) -> TrainConfig | None:
-    """The `TrainConfig` of the run folder holding `checkpoint` (None when there is no config.json beside it).
+def checked_run_config(checkpoint: Path, meta: dict[str, Any]) -> Any:
+    """The config of the run folder holding `checkpoint`: a `TrainConfig`, or a `PpoLagConfig` for a ppo-lag run
+    (None when there is no config.json beside it).
 
     A config.json that is not a valid training config, or that trained another task than the checkpoint's, is a
     CheckpointError: the folder is not what it claims, so nothing read from it can be trusted to belong together.
     """
-    from legged_cmorl.runner.config import ConfigError, load_config_file
+    import json
+
+    from legged_cmorl.baselines.config import PpoLagConfig
+    from legged_cmorl.runner.config import TrainConfig
 
     path = run_dir_of(checkpoint) / "config.json"
     if not path.exists():
         return None
     try:
-        config = load_config_file(path)
-    except ConfigError as exc:
+        data = json.loads(path.read_text())
+        ppo_lag = isinstance(data, dict) and isinstance(data.get("run"), dict) and data["run"].get("algo") == "ppo-lag"
+        config = (PpoLagConfig if ppo_lag else TrainConfig).from_dict(data)
+    except (OSError, ValueError) as exc:  # ConfigError and JSONDecodeError are ValueErrors
         raise CheckpointError(f"{path}: not a valid run config ({exc})") from exc
     if config.run.task != meta["task"]:
         raise CheckpointError(f"{checkpoint}: task: the checkpoint is of {meta['task']!r} but the run folder's "
                               f"{path.name} trains {config.run.task!r}")
     return config
+
+
+def training_discount(config: Any) -> float | None:
+    """The discount a run config trained with (CoMOGA's section or ppo-lag's), None without a config."""
+    section = getattr(config, "comoga", None) or getattr(config, "ppo_lag", None)
+    return None if section is None else float(section.gamma)
 
 
 def subject_from_run(path: str | os.PathLike) -> EvalSubject:
@@ -90,7 +102,7 @@ def subject_from_run(path: str | os.PathLike) -> EvalSubject:
         source=str(checkpoint),
         iteration=int(meta["iteration"]),
         run_dir=run_dir_of(checkpoint),
-        gamma=None if config is None else float(config.comoga.gamma),
+        gamma=training_discount(config),
     )
 
 
