@@ -31,7 +31,7 @@ GRAVITY = 9.81
 class TrackingConfig:
     horizon_s: float = 6.0
     settle_s: float = 2.0  # the velocity and power means start here
-    robots: int = 4  # per (preference, command); identical without randomisation, so 1 is exact there
+    robots: int = 1  # per (preference, command): without randomisation every robot is the same, so 1 is exact
     seed: int = 0
     randomize: bool = False
     push_interval_s: float = 2.5  # with randomize: a push every this many seconds
