@@ -10,7 +10,6 @@ from legged_cmorl.evaluate.tracking import (
     TrackingConfig,
     evaluate_tracking,
     format_tracking_summary,
-    robot_mass,
     task_tracking_commands,
     tracking_commands,
     tracking_summary,
@@ -56,7 +55,10 @@ def test_rows_match_single_env_rollouts_measured_by_hand():
     config = TrackingConfig(horizon_s=1.0, settle_s=0.4, robots=1)
     doc = evaluate_tracking(_steering_policy, _make("quadruped"), preferences, config)
     names = [c["name"] for c in doc["commands"]]
-    mass = robot_mass(make("quadruped", num_envs=1))
+    # the robot's nominal mass, summed here from the model's bodies independently of the env's own bookkeeping
+    model = make("quadruped", num_envs=1).model
+    root = model.body_rootid[model.body("base").id]
+    mass = sum(model.body_mass[b] for b in range(1, model.nbody) if model.body_rootid[b] == root)
     for p, c in ((0, names.index("forward 1.50")), (1, names.index("lateral right -0.30"))):
         env = make("quadruped", num_envs=1, resample_commands=False, randomize=False)
         env.reset()

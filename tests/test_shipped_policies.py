@@ -66,7 +66,7 @@ def test_shipped_policy_still_walks_as_its_tracking_evaluation_records(task):
     """Both ends of the slider, re-run on the forward commands: the achieved velocities of eval/tracking.json
     (deterministic: no randomisation, every robot starts from the same state, so any subset reproduces exactly)."""
     from legged_cmorl.evaluate.subjects import subject_from_run
-    from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking
+    from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking, forward_rows
 
     folder = shipped_policy_dir(task)
     recorded = json.loads((folder / "eval" / "tracking.json").read_text())
@@ -74,7 +74,7 @@ def test_shipped_policy_still_walks_as_its_tracking_evaluation_records(task):
     subject = subject_from_run(folder)
     config = TrackingConfig(**{k: recorded["config"][k] for k in ("horizon_s", "settle_s", "robots", "seed")})
     now = evaluate_tracking(subject.policy, subject.make_env, np.array([p["preference"] for p in ends]), config)
-    forward = [i for i, c in enumerate(recorded["commands"]) if c["command"][0] > 0 and not any(c["command"][1:])]
+    forward = forward_rows(recorded)
     for old, new in zip(ends, now["points"]):
         for i in forward:
             np.testing.assert_allclose(new["commands"][i]["achieved"], old["commands"][i]["achieved"], atol=1e-6)

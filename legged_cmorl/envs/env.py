@@ -128,6 +128,16 @@ class LocomotionEnv:
         return self._commands.astype(np.float32)
 
     @property
+    def command_ranges(self) -> np.ndarray:
+        """(low, high) of vx, vy and yaw rate that commands are sampled from, [3, 2]: the config's, else the robot's."""
+        return self._cmd_ranges.copy()
+
+    @property
+    def robot_mass(self) -> float:
+        """Nominal mass of the robot (every body of the base's kinematic tree, before randomisation), kg."""
+        return float(self._nominal_mass.sum())
+
+    @property
     def stand_fraction(self) -> float:
         """Share of sampled commands that are stand commands (0, 0, 0): the robot's, unless the config overrides it."""
         return float(self._stand_fraction)

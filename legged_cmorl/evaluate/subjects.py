@@ -11,15 +11,12 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 import torch
 
 from legged_cmorl.checkpoint import CheckpointError, check_finite_weights, resolve_checkpoint, safe_torch_load
-
-if TYPE_CHECKING:
-    from legged_cmorl.runner.config import TrainConfig
 
 
 class PreferencePolicy(Protocol):

@@ -77,17 +77,15 @@ def tracking_commands(lin_vel_x: tuple[float, float], lin_vel_y: tuple[float, fl
 
 
 def task_tracking_commands(env: Any) -> list[tuple[str, tuple[float, float, float]]]:
-    """`tracking_commands` for the command ranges an env samples from (the task config's, else the robot's)."""
-    config, robot = env.config, env.robot.commands
-    ranges = [getattr(config, key) or getattr(robot, key) for key in ("lin_vel_x", "lin_vel_y", "yaw_rate")]
-    return tracking_commands(*(tuple(float(v) for v in r) for r in ranges))
+    """`tracking_commands` for the command ranges an env samples from (`env.command_ranges`)."""
+    return tracking_commands(*(tuple(float(v) for v in r) for r in env.command_ranges))
 
 
-def robot_mass(env: Any) -> float:
-    """Nominal mass of the robot (every body of the base's kinematic tree), kg."""
-    m = env.model
-    base = m.body(env.robot.base_body).id
-    return float(sum(m.body_mass[b] for b in range(1, m.nbody) if m.body_rootid[b] == m.body_rootid[base]))
+def forward_rows(doc: dict[str, Any], min_speed: float = 0.0) -> list[int]:
+    """Indices of a tracking document's commands that move straight forward, at more than `min_speed` m/s (at
+    least, when `min_speed` > 0)."""
+    return [i for i, c in enumerate(doc["commands"]) if not any(c["command"][1:])
+            and (c["command"][0] >= min_speed if min_speed > 0 else c["command"][0] > 0)]
 
 
 def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], preferences: np.ndarray,
@@ -104,7 +102,7 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
         overrides["push_interval_s"] = float(config.push_interval_s)
     probe = make_env(num_envs=1, seed=config.seed, **overrides)
     rows = task_tracking_commands(probe)
-    mass = robot_mass(probe)
+    mass = probe.robot_mass
     if preferences.ndim != 2 or preferences.shape[1] != probe.num_objectives:
         raise ValueError(f"preferences: expected [P, {probe.num_objectives}], got shape {preferences.shape}")
     dt = float(probe.control_dt)
@@ -207,8 +205,7 @@ def tracking_summary(doc: dict[str, Any], min_forward: float = 0.5) -> dict[str,
     commands; max_fell: the largest fall share of any point. None where a robot fell before it was measured.
     """
     points = doc["points"]
-    forward = [i for i, c in enumerate(doc["commands"])
-               if c["command"][0] >= min_forward and not any(c["command"][1:])]
+    forward = forward_rows(doc, min_forward)
 
     def ratios(point: dict[str, Any]) -> list[float | None]:
         out = []
@@ -251,7 +248,7 @@ def format_tracking(doc: dict[str, Any]) -> str:
 
 def format_tracking_summary(doc: dict[str, Any]) -> str:
     """One line per preference: worst errors, falls, the forward commands' achieved speed, walking power."""
-    forward = [i for i, c in enumerate(doc["commands"]) if c["command"][0] > 0 and not any(c["command"][1:])]
+    forward = forward_rows(doc)
     lines = []
     for point in doc["points"]:
         w = ", ".join(f"{x:.2f}" for x in point["preference"])

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from legged_cmorl.evaluate.tracking import forward_rows  # noqa: E402
 from legged_cmorl.io import atomic_write_with  # noqa: E402
 
 # (title, axis index of the velocity, predicate on the command (vx, vy, yaw) selecting the rows of the panel)
@@ -48,7 +49,7 @@ def plot_tracking(doc: dict[str, Any], path: str | os.PathLike) -> None:
         ax.set(title=title, xlabel=f"commanded {_UNITS[axis]}", ylabel=f"achieved {_UNITS[axis]}",
                xlim=(-lim, lim), ylim=(-lim, lim))
         ax.grid(alpha=0.3)
-    forward = [i for i, c in enumerate(commands) if c[0] > 0 and c[1] == 0 and c[2] == 0]
+    forward = forward_rows(doc)
     speeds = commands[forward, 0]
     for ax, key, label in ((axes[3], "power_w", "mean joint power (W)"), (axes[4], "cot", "cost of transport")):
         for point, colour in zip(points, colours):
