@@ -60,6 +60,26 @@ class CheckpointError(ValueError):
     """A checkpoint or run folder that cannot be used; the message names the file and what was expected."""
 
 
+def env_record(env: Any) -> dict[str, Any]:
+    """The checkpoint keys that describe the env a policy acts in, read from an env of the batched-env contract."""
+    return {"task": env.task, "task_overrides": dict(env.overrides), "obs_dim": int(env.obs_dim),
+            "action_dim": int(env.action_dim), "objective_names": list(env.objective_names),
+            "constraint_names": list(env.constraint_names),
+            "constraint_thresholds": [float(x) for x in env.constraint_thresholds]}
+
+
+def make_payload(*, run_id: str, iteration: int, algo: str, task: str, task_overrides: dict[str, Any], obs_dim: int,
+                 action_dim: int, objective_names: list[str], constraint_names: list[str], network: dict[str, Any],
+                 actor: dict[str, Any], **extra: Any) -> dict[str, Any]:
+    """A checkpoint dict with every `REQUIRED_KEYS` entry (the counts follow from the names), plus `extra` keys
+    (e.g. constraint_thresholds, gamma, trainer_state): the one place that builds one."""
+    return {"format": CHECKPOINT_FORMAT, "run_id": run_id, "iteration": int(iteration), "algo": algo, "task": task,
+            "task_overrides": dict(task_overrides), "obs_dim": int(obs_dim), "action_dim": int(action_dim),
+            "num_objectives": len(objective_names), "num_constraints": len(constraint_names),
+            "objective_names": list(objective_names), "constraint_names": list(constraint_names),
+            "network": network, "actor": actor, **extra}
+
+
 def to_storable(value: Any, where: str = "payload") -> Any:
     """`value` with every numpy array as `{NUMPY_TAG: tensor}` and numpy scalars as Python numbers: what
     `torch.load(weights_only=True)` reads back. Raises CheckpointError for an object array (it would need pickling)."""

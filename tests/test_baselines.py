@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from legged_cmorl.baselines import BaselineConfigError, PpoLagConfig, is_baseline_run, subject_from_baseline_run
-from legged_cmorl.baselines.config import apply_overrides, rsl_rl_train_cfg
-from legged_cmorl.baselines.multipliers import LagrangeMultipliers
-from legged_cmorl.baselines.ppo_lag import latest_checkpoint, train_ppo_lag
-from legged_cmorl.baselines.preference_env import PreferenceLagrangianVecEnv
+from legged_cmorl.algo.multipliers import LagrangeMultipliers
+from legged_cmorl.algo.ppo_lag_env import PreferenceLagrangianVecEnv
+from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, apply_overrides
+from legged_cmorl.runner.ppo_lag import latest_checkpoint, train_ppo_lag
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.envs import make
 from legged_cmorl.policy import load_policy
@@ -132,15 +132,15 @@ def test_config_overrides_and_errors_name_the_key() -> None:
                                               "run.env_overrides.randomize=false"])
     assert config.ppo_lag.multiplier_lr == 0.2 and config.run.steps_per_env == 8
     assert config.run.env_overrides == {"randomize": False}
-    cfg = rsl_rl_train_cfg(PpoLagConfig())  # the CoMOGA default's sizes and batch
+    cfg = PpoLagConfig().train_cfg()  # the CoMOGA default's sizes and batch
     assert cfg["actor"]["hidden_dims"] == [128, 128] == cfg["critic"]["hidden_dims"]
     assert cfg["actor"]["activation"] == "elu" and cfg["num_steps_per_env"] == 24
     assert PpoLagConfig().run.num_envs == 512
-    with pytest.raises(BaselineConfigError, match="ppo_lag.no_such"):
+    with pytest.raises(ConfigError, match="ppo_lag.no_such"):
         apply_overrides(PpoLagConfig(), ["ppo_lag.no_such=1"])
-    with pytest.raises(BaselineConfigError, match="ppo_lag.multiplier_lr"):
+    with pytest.raises(ConfigError, match="ppo_lag.multiplier_lr"):
         apply_overrides(PpoLagConfig(), ["ppo_lag.multiplier_lr=-1"])
-    with pytest.raises(BaselineConfigError, match="run.num_envs"):
+    with pytest.raises(ConfigError, match="run.num_envs"):
         apply_overrides(PpoLagConfig(), ["run.num_envs=many"])
 
 
@@ -157,7 +157,7 @@ def test_the_multipliers_chase_the_thresholds_tightened_by_the_cost_margin(tmp_p
         assert row[f"multipliers/{name}"] == pytest.approx(max(0.0, cost - 0.5 * float(d)), abs=1e-6)
         assert row[f"costs_violation/{name}"] == float(cost > d)
     assert row["multipliers/foot_contact"] > 0  # the check above is not vacuous: foot contact exceeds d / 2
-    with pytest.raises(BaselineConfigError, match="ppo_lag.cost_margin"):
+    with pytest.raises(ConfigError, match="ppo_lag.cost_margin"):
         apply_overrides(PpoLagConfig(), ["ppo_lag.cost_margin=1"])
 
 
@@ -197,10 +197,10 @@ def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_sc
     assert latest_checkpoint(run_dir) == run_dir / "checkpoints" / "latest.pt"
     assert summary["checkpoint"] == "checkpoints/latest.pt"
 
-    assert is_baseline_run(run_dir) and is_baseline_run(run_dir / "checkpoints" / "iter_000001.pt")
-    subject = subject_from_baseline_run(run_dir)
+    assert is_rsl_rl_run(run_dir) and is_rsl_rl_run(run_dir / "checkpoints" / "iter_000001.pt")
+    subject = subject_from_rsl_rl_run(run_dir)
     assert subject.algo == "ppo-lag" and subject.iteration == 2 and subject.run_dir == run_dir
-    first = subject_from_baseline_run(run_dir / "checkpoints" / "iter_000001.pt")
+    first = subject_from_rsl_rl_run(run_dir / "checkpoints" / "iter_000001.pt")
     assert first.iteration == 1
     obs = make("quadruped", num_envs=2, seed=1).reset()
     w = np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)
@@ -218,10 +218,10 @@ def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_sc
     assert front["subject"]["algo"] == "ppo-lag" and len(front["points"]) == 2
     assert set(front["metrics"]) >= {"hypervolume", "sparsity", "expected_utility"}
 
-    with pytest.raises(BaselineConfigError, match="already holds a run"):
+    with pytest.raises(ConfigError, match="already holds a run"):
         train_ppo_lag("quadruped", iterations=1, num_envs=4, run_dir=run_dir, console=None)
-    with pytest.raises(CheckpointError, match="not a baseline run"):
-        subject_from_baseline_run(tmp_path)
+    with pytest.raises(CheckpointError, match="not an rsl_rl run folder"):
+        subject_from_rsl_rl_run(tmp_path)
     with pytest.raises(ValueError, match="task"):
         train_ppo_lag("no-such-task", iterations=1, num_envs=4, run_dir=tmp_path / "x", console=None)
     assert not (tmp_path / "x").exists()  # nothing written for a bad task
@@ -231,7 +231,7 @@ def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys)
     """`legged-cmorl train --algo ppo-lag ...` hands its parsed arguments to `main_from_train_args`."""
     import argparse
 
-    from legged_cmorl.baselines import main_from_train_args
+    from legged_cmorl.runner.ppo_lag import main_from_train_args
     from legged_cmorl.runner.cli import add_arguments
 
     parser = argparse.ArgumentParser()

@@ -220,25 +220,6 @@ def test_one_hot_rows_with_zero_weight_still_forbid_hurting_that_objective():
     assert not np.allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat)  # so it is not plain TRPO
 
 
-def test_unprotected_zero_weight_rows_give_the_trpo_step_despite_the_conflict():
-    """protect_unpreferred=False (an experiment): the same conflicting one-hot instance as above now takes the
-    plain natural-gradient step of objective 0 and may hurt objective 1; a spread-out w is unaffected."""
-    rng = np.random.default_rng(8)
-    d = 10
-    h = spd(rng, d)
-    g0 = rng.normal(size=d)
-    g = np.stack([g0, -0.5 * g0 + 0.5 * rng.normal(size=d)])
-    args = (torch.tensor(g), torch.zeros((0, d), dtype=torch.float64), torch.zeros(0, dtype=torch.float64))
-    fvp = matrix_fvp(h - DAMP * np.eye(d))
-    res = aggregate(*args, torch.tensor([1.0, 0.0]), fvp, EPS, 3 * d, DAMP, protect_unpreferred=False)
-    nat = np.linalg.solve(h, g0)
-    np.testing.assert_allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat, rtol=1e-6, atol=1e-9)
-    assert res.predicted_objective_change[1] < 0
-    w = torch.tensor([0.6, 0.4])
-    spread = aggregate(*args, w, fvp, EPS, 3 * d, DAMP, protect_unpreferred=False)
-    np.testing.assert_allclose(spread.step.numpy(), aggregate(*args, w, fvp, EPS, 3 * d, DAMP).step.numpy())
-
-
 @pytest.mark.parametrize("scales", [(1e3, 1.0, 1.0), (1.0, 1e-4, 7.0), (0.01, 50.0, 1e5)])
 def test_scale_invariance(scales):
     h, g, b, m, w = instance(11, 3, 2, 14)

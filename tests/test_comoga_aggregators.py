@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from legged_cmorl.algo.aggregators import STEP_RULES, cagrad_step, lag_step, ls_step
+from legged_cmorl.algo.cagrad_lag import cagrad_step
+from legged_cmorl.algo.lag import lag_step
+from legged_cmorl.algo.ls import ls_step
+from legged_cmorl.algo.registry import algorithm_names, get_algorithm
 from legged_cmorl.algo.comoga import aggregate
 from test_comoga import DAMP, EPS, matrix_fvp, one_thread, primal_reference, spd  # noqa: F401 (fixture)
 
@@ -110,7 +113,8 @@ def test_cagrad_c0_is_the_natural_lagrangian_step_and_skips_zero_weights():
 
 
 def test_rules_registry_and_multiplier_validation():
-    assert set(STEP_RULES) == {"comoga", "ls", "lag", "cagrad"}
+    assert algorithm_names("universal") == ("comoga", "cagrad-lag", "lag", "ls")
+    assert [get_algorithm(n).lagrangian for n in algorithm_names("universal")] == [False, True, True, False]
     h, g, b, w, _ = problem(7)
     with pytest.raises(ValueError, match="multipliers"):
         lag_step(*args(h, g, b, np.zeros(2), w), multipliers=[1.0])

@@ -25,4 +25,5 @@ def test_bench_qp_json_small(capsys):
         assert row["mode"] == mode and row["qp_status"] == "PIQP_SOLVED"
         assert row["cg_residual_max"] < 1e-6
         assert row["step_rel_diff_primal_vs_dual"] < 1e-3
-        assert 0 < row["qp_piqp_s"] <= row["plan_s"] <= row["aggregate_s"]
+        # separately timed medians: on a loaded machine their order is not guaranteed, only that each was measured
+        assert all(0 < row[key] < 60 for key in ("qp_piqp_s", "plan_s", "aggregate_s"))

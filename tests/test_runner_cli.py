@@ -145,11 +145,11 @@ def test_bench_update_reports_the_split_and_the_ppo_baseline(capsys):
     assert out["overrides"] == []
     # the PPO timed is the ppo-lag baseline's rsl_rl configuration (same networks and initial std as CoMOGA)
     from legged_cmorl.algo.modules import NetworkConfig
-    from legged_cmorl.baselines.config import PpoLagConfig, rsl_rl_train_cfg
+    from legged_cmorl.runner.config import PpoLagConfig
 
     baseline = PpoLagConfig()
     baseline.run.num_envs, baseline.run.steps_per_env = 16, 4
-    expected = rsl_rl_train_cfg(baseline)
+    expected = baseline.train_cfg()
     timed = out["ppo_train_cfg"]
     assert {k: timed[k] for k in expected if k != "save_interval"} == {k: v for k, v in expected.items()
                                                                         if k != "save_interval"}

@@ -63,51 +63,17 @@ def test_resume_continues_bit_identically(tmp_path, trunk):
     assert policy.meta["task"] == "analytic" and policy.num_objectives == 2
 
 
-def _as_two_critic_checkpoint(path):
-    """Rewrite a separate-trunk checkpoint in the layout written before the critics were one module."""
-    payload = torch.load(path, weights_only=False)
-    state = payload["trainer_state"]
-    critic = state.pop("critic")
-    state["reward_critic"] = {k[len("reward."):]: v for k, v in critic.items() if k.startswith("reward.")}
-    state["cost_critic"] = {k[len("cost."):]: v for k, v in critic.items() if k.startswith("cost.")}
-    scale = state["updater"].pop("value_scale")
-    n = state["reward_critic"]["net.2.bias"].numel()  # [16]-wide critic: net.0 linear, net.1 ELU, net.2 heads
-    state["updater"]["reward_scale"] = {"mean": scale["mean"][:n], "std": scale["std"][:n],
-                                        "initialised": scale["initialised"]}
-    state["updater"]["cost_scale"] = {"mean": scale["mean"][n:], "std": scale["std"][n:],
-                                      "initialised": scale["initialised"]}
-    torch.save(payload, path)
-
-
-def test_checkpoints_with_two_separate_critics_still_resume_exactly(tmp_path):
-    full = Session.new(small_config(4), tmp_path / "full", env_factory=analytic_factory())
-    full.run(progress=False)
+def test_resume_refuses_a_config_whose_network_is_not_the_checkpoints(tmp_path):
     part = Session.new(small_config(2), tmp_path / "part", env_factory=analytic_factory())
     part.run(progress=False)
-    _as_two_critic_checkpoint(tmp_path / "part" / "checkpoints" / "latest.pt")
-    # and as written then: neither the checkpoint's network record nor config.json knew critic_trunk
-    payload = torch.load(tmp_path / "part" / "checkpoints" / "latest.pt", weights_only=False)
-    del payload["network"]["critic_trunk"]
-    torch.save(payload, tmp_path / "part" / "checkpoints" / "latest.pt")
-    assert "reward_critic" in load_checkpoint(tmp_path / "part")["trainer_state"]
-
     config_path = tmp_path / "part" / "config.json"
-    as_written = config_path.read_text()
-    shared = json.loads(as_written)
-    shared["network"]["critic_trunk"] = "shared"
-    config_path.write_text(json.dumps(shared))
-    with pytest.raises(CheckpointError, match="network: expected .*'critic_trunk': 'shared'.* got .*'separate'"):
+    config = json.loads(config_path.read_text())
+    trunk = config["network"]["critic_trunk"]
+    config["network"]["critic_trunk"] = "shared" if trunk != "shared" else "separate"
+    config_path.write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=f"network: expected .*'critic_trunk': '{config['network']['critic_trunk']}'"
+                                              f".* got .*'{trunk}'"):
         Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
-    legacy = json.loads(as_written)
-    del legacy["network"]["critic_trunk"]
-    config_path.write_text(json.dumps(legacy))  # a key missing from an old config means the value it trained with
-
-    resumed = Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
-    resumed.run(progress=False)
-    a, b = load_checkpoint(tmp_path / "full"), load_checkpoint(tmp_path / "part")
-    for key, value in a["actor"].items():
-        assert torch.equal(value, b["actor"][key]), key
-    assert _numbers(read_metrics(tmp_path / "full")) == _numbers(read_metrics(tmp_path / "part"))
 
 
 def test_resume_drops_metrics_logged_after_the_checkpoint(tmp_path):

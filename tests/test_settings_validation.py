@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from legged_cmorl.baselines.config import PpoLagConfig
-from legged_cmorl.baselines.config import apply_overrides as apply_ppo
+from legged_cmorl.runner.config import PpoLagConfig
+from legged_cmorl.runner.config import apply_overrides as apply_ppo
 from legged_cmorl.cli import main
 from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides, load_config_file
 

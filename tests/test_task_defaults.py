@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from legged_cmorl.baselines import PpoLagConfig, ppo_lag_config
+from legged_cmorl.runner.config import PpoLagConfig
+from legged_cmorl.runner.ppo_lag import ppo_lag_config
 from legged_cmorl.bench.learn import (default_iterations, expected_changes, markdown_table, method_settings,
                                      reusable_run, summarise)
 from legged_cmorl.commands.tasks import describe

@@ -91,12 +91,12 @@ def test_benchmarks_and_shipping_refuse_it_too(hostile_run, tmp_path, capsys):
 
 
 def test_baseline_eval_refuses_a_hostile_rsl_rl_checkpoint(tmp_path, capsys):
-    from legged_cmorl.baselines.config import PpoLagConfig, rsl_rl_train_cfg
+    from legged_cmorl.runner.config import PpoLagConfig
 
     config = PpoLagConfig()
     run = tmp_path / "ppo"
     (run / "rsl_rl").mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({**config.to_dict(), "rsl_rl": rsl_rl_train_cfg(config)}))
+    (run / "config.json").write_text(json.dumps({**config.to_dict(), "rsl_rl": config.train_cfg()}))
     marker = tmp_path / "MARKER"
     torch.save({"actor_state_dict": {}, "iter": 0, "infos": _Payload(marker)}, run / "rsl_rl" / "model_0.pt")
     assert main(["eval", str(run), "--grid", "2", "--episodes", "1"]) == 2

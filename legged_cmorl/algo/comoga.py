@@ -1,6 +1,6 @@
 """CoMOGA's per-preference step: conflict-averse aggregation of objective gradients under linearised cost constraints.
 
-`aggregate` follows /work/shared/COMOGA.md (steps 2-7) and docs/algorithm.md:
+`aggregate` is the step of docs/algorithm.md ("The step for one preference"):
 
 1. solve (H + damping I) y = r for the N + M gradients r = [g; b] with one block CG (one batched FVP per iteration);
 2. form the Gram matrix r_i^T H^-1 r_j from the CG solutions;
@@ -14,6 +14,7 @@ can all-reduce the gradients (and the FVP) and then solve identically.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +23,7 @@ import torch
 
 from legged_cmorl.algo import dual_qp
 from legged_cmorl.algo.fisher import FisherVP, as_block_fvp, solve_many
+from legged_cmorl.algo.registry import Algorithm
 
 _SIMPLEX_TOL = 1e-4
 
@@ -120,7 +122,6 @@ def aggregate(
     *,
     cg_rtol: float = 1e-10,
     extend_to_boundary: bool = False,
-    protect_unpreferred: bool = True,
 ) -> AggregateResult:
     """The CoMOGA step for one preference.
 
@@ -132,12 +133,8 @@ def aggregate(
     extend_to_boundary: treat the QP solution as a *direction* and lengthen it to the trust-region boundary, but never
     past a linearised cost constraint (so the result is still a feasible point of the same QP). The minimum-norm QP
     solution asks each objective for only w_i of its best gain, so for a spread-out w it sits deep inside the region
-    (measured on the quadruped: KL 0.001-0.004 of a 0.01 region) and learning crawls; the authors' answer to the
-    reviewers says as much ("it is more meaningful to focus on the direction"). Off by default: then the step is
-    exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
-
-    protect_unpreferred: keep the rows g_i^T x >= 0 of objectives with w_i = 0 (the paper's rule, default); False
-    leaves them out (`dual_qp.plan_step`), an experiment, not the paper's algorithm.
+    and learning crawls; the paper's authors also treat the QP's solution as a direction. Off by default: then the
+    step is exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     n_obj, n_con = g.shape[0], b.shape[0]
@@ -145,7 +142,7 @@ def aggregate(
     cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
-    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, protect_unpreferred)
+    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl)
     return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
                        margins=margins if extend_to_boundary else None)
 
@@ -225,3 +222,19 @@ def finish_step(
         relaxation=plan.relaxation,
         dropped_rows=plan.dropped_rows,
     )
+
+
+def with_original_changes(res: AggregateResult, g: torch.Tensor, b: torch.Tensor) -> AggregateResult:
+    """`res` with its predicted changes g_i^T step and b_k^T step recomputed for the original gradients `g`, `b`
+    (a step rule that transformed them reports on the same terms as every other rule)."""
+    res.predicted_objective_change = (g.double() @ res.step.double()).cpu().numpy()
+    res.predicted_cost_change = (b.double() @ res.step.double()).cpu().numpy()
+    return res
+
+
+def _rule(settings: Any, multipliers: torch.Tensor) -> Any:
+    return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary)
+
+
+ALGORITHMS = (Algorithm("comoga", "CoMOGA: conflict-averse aggregation under linearised cost constraints (default)",
+                        trainer="universal", step_rule=_rule),)

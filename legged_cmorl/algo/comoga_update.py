@@ -1,4 +1,4 @@
-"""One CoMOGA iteration on a collected rollout: critics, advantages, per-group steps, distillation (COMOGA.md).
+"""One CoMOGA iteration on a collected rollout: critics, advantages, per-group steps, distillation.
 
 The step for each preference group is `legged_cmorl.algo.comoga.aggregate`; this module prepares what it consumes
 (policy-gradient vectors of every objective and constraint, constraint margins, a Fisher-vector product on the group's
@@ -23,8 +23,6 @@ Choices the paper leaves open, made here **[ours]**:
 
 from __future__ import annotations
 
-import functools
-
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -37,34 +35,10 @@ from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.gae import gae
 from legged_cmorl.algo.modules import UniversalActor
 from legged_cmorl.algo.storage import Rollout, bootstrap_values
-from legged_cmorl.runner.config import ComogaConfig
+from legged_cmorl.algo.comoga_config import ComogaConfig
+from legged_cmorl.algo.registry import get_algorithm
 
 AggregateFn = Callable[..., Any]
-
-
-ALGOS = ("comoga", "ls", "lag", "cagrad-lag")  # step rules this updater drives (ppo-lag is legged_cmorl.baselines)
-LAGRANGIAN_ALGOS = ("lag", "cagrad-lag")
-
-
-def step_rule(algo: str, multipliers: torch.Tensor | None = None, extend_to_boundary: bool = False,
-              protect_unpreferred: bool = True) -> AggregateFn:
-    """The per-preference step: CoMOGA's `aggregate`, or a baseline rule of `legged_cmorl.algo.aggregators` (same
-    inputs; the Lagrangian ones also take the current multipliers). `extend_to_boundary` is the same step-length
-    rule for every QP-based method (CAGrad's step is on the boundary by construction)."""
-    if algo == "comoga":
-        from legged_cmorl.algo.comoga import aggregate  # the algorithm core, owned by its own module
-
-        return functools.partial(aggregate, extend_to_boundary=extend_to_boundary,
-                                 protect_unpreferred=protect_unpreferred)
-    from legged_cmorl.algo import aggregators
-
-    if algo == "ls":
-        return functools.partial(aggregators.ls_step, extend_to_boundary=extend_to_boundary)
-    if algo == "lag":
-        return functools.partial(aggregators.lag_step, multipliers=multipliers, extend_to_boundary=extend_to_boundary)
-    if algo == "cagrad-lag":
-        return functools.partial(aggregators.cagrad_step, multipliers=multipliers)
-    raise ValueError(f"algo: expected one of {list(ALGOS)}, got {algo!r}")
 
 
 @dataclass
@@ -181,8 +155,9 @@ class ComogaUpdater:
         self.terminal_cost_values = torch.full((len(self.thresholds),), config.fall_cost * scale)
         self.generator = generator
         self.aggregate_fn = aggregate_fn
-        if algo not in ALGOS:
-            raise ValueError(f"algo: expected one of {list(ALGOS)}, got {algo!r}")
+        self.algorithm = get_algorithm(algo)
+        if self.algorithm.step_rule is None:
+            raise ValueError(f"algo: {algo!r} is not a step rule of this updater (trainer {self.algorithm.trainer!r})")
         self.algo = algo
         # Lagrange multipliers of the Lagrangian baselines: projected dual ascent on the per-step cost excess
         self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init))
@@ -337,13 +312,11 @@ class ComogaUpdater:
                 steps: list[torch.Tensor] | None = None) -> dict[str, float]:
         """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam.
 
-        The paper starts the fit at theta_old (`distill_init="old"`). `"mean_step"` (the default) starts at theta_old
-        plus the mean of the P steps (exact when the groups agree). Measured on three groups with different
-        preferences (tests/test_trainer_update.py set-up): start KL 0.0066 instead of 0.0100, but after 20 Adam
-        steps no better (0.0049 vs 0.0046); on the quadruped it is what learned a gait (docs/training.md).
-        With `distill_log_std=False` the shared log-std takes the mean step whatever the start and is not fitted:
-        Adam's sign-like updates moved it at ~lr per step whatever the gradient's size (std 0.5 -> 0.87 in 80
-        single-objective iterations), while the steps themselves shrank it slowly.
+        With `distill_init="mean_step"` (the default, **[ours]**) the fit starts at theta_old plus the mean of the P
+        steps: the objective's minimiser in its quadratic model when the groups' Fishers agree; `"old"` starts at
+        theta_old, as the paper does. With `distill_log_std=False`
+        the shared log-std takes the mean step and is not fitted: Adam's sign-like updates would move it at ~lr per
+        step whatever the size of its gradient.
         """
         c = self.config
         obs_n = torch.cat([g.obs_n for g in groups])
@@ -374,12 +347,8 @@ class ComogaUpdater:
         with torch.no_grad():
             kl_before = float(kl_to_targets(slice(None)))
         params = flat_params(self.actor)
-        if c.distill_fresh_optimizer:
-            # fresh moments every iteration: the fit starts at theta_old without momentum from earlier targets
-            self.actor_optimizer = torch.optim.Adam(params, lr=c.distill_lr)
         # Groups that share one preference have nothing to reconcile: the mean step is the fit (in the quadratic
-        # model), and Adam would only add its own noise (measured: w = (1, 0) learned a trot in 100 iterations
-        # with the mean step alone, none in 150 with Adam on top; docs/training.md).
+        # model), and Adam would only add its own noise.
         prefs = torch.stack([g.preference for g in groups])
         one_preference = bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
         for _ in range(0 if one_preference else c.distill_epochs):
@@ -404,8 +373,7 @@ class ComogaUpdater:
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
         c = self.config
-        aggregate = self.aggregate_fn or step_rule(self.algo, self.multipliers.clone(), c.extend_to_boundary,
-                                                   c.protect_unpreferred)
+        aggregate = self.aggregate_fn or self.algorithm.step_rule(c, self.multipliers.clone())
         result = UpdateResult()
         tm = result.timings
         t0 = time.perf_counter()
@@ -463,7 +431,7 @@ class ComogaUpdater:
             if key.startswith(("cg_residual", "qp_solve_time", "kl_quadratic")):
                 m[f"step/{key}_max"] = float(np.max(vals))
         m["trust_region"] = c.max_kl
-        if self.algo in LAGRANGIAN_ALGOS:  # after this update's steps: the new value applies from the next one
+        if self.algorithm.lagrangian:  # after this update's steps: the new value applies from the next one
             excess = rollout.costs.reshape(-1, rollout.costs.shape[-1]).mean(0) - self.thresholds
             self.multipliers = (self.multipliers + c.multiplier_lr * excess).clamp_min(0.0)
             for k, value in enumerate(self.multipliers.tolist()):

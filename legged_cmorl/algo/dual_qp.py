@@ -179,13 +179,9 @@ def plan_step(
     con_margins: np.ndarray,
     preference: np.ndarray,
     max_kl: float,
-    protect_unpreferred: bool = True,
 ) -> QPPlan:
-    """Solve the CoMOGA QP for one preference from the Gram matrix (see the module docstring).
-
-    protect_unpreferred=False leaves out the rows of objectives with w_i = 0 (by default they stay, as
-    g_i^T x >= 0: a step may not hurt any objective, COMOGA.md). A one-hot w then gets the plain natural-gradient
-    step of its objective under the cost constraints, as linear scalarisation does."""
+    """Solve the CoMOGA QP for one preference from the Gram matrix (see the module docstring). Objectives with
+    w_i = 0 keep their rows g_i^T x >= 0: a step may not hurt any objective."""
     gram = np.asarray(gram, dtype=np.float64)
     margins = np.asarray(con_margins, dtype=np.float64).reshape(-1)
     w = np.asarray(preference, dtype=np.float64).reshape(-1)
@@ -201,11 +197,7 @@ def plan_step(
     used = norms > 0
     if recovery:
         used &= ~is_obj
-    unpreferred = np.zeros(k, dtype=bool)  # zero-weight objective rows left out on purpose (not "dropped")
-    if not protect_unpreferred:
-        unpreferred[:n_obj] = w == 0
-    used &= ~unpreferred
-    dropped = [j for j in range(k) if not used[j] and not (recovery and is_obj[j]) and not unpreferred[j]]
+    dropped = [j for j in range(k) if not used[j] and not (recovery and is_obj[j])]
     infeasible = any(j >= n_obj and margins[j - n_obj] > 0 for j in dropped)  # violated cost, zero gradient
 
     idx = np.flatnonzero(used)

@@ -8,9 +8,9 @@ method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`, `network.
 trains the task's training length (the quadruped 350 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
-and, from the budget, the same number of iterations): ppo-lag through `legged_cmorl.baselines.train_ppo_lag` in
-this process; comoga / ls / lag / cagrad-lag through the project's trainer, `legged_cmorl.cli.main(["train", ...])`
-in a subprocess, so a method the trainer does not accept yet fails visibly (its error is in the table) instead of
+and, from the budget, the same number of iterations): an rsl_rl-trained method (ppo-lag) through
+`legged_cmorl.runner.ppo_lag.train_ppo_lag` in this process; the universal trainer's methods (comoga, ls, lag,
+cagrad-lag: `legged_cmorl.algo.registry`) through `legged_cmorl.cli.main(["train", ...])` in a subprocess, so a method the trainer does not accept yet fails visibly (its error is in the table) instead of
 being skipped. Every run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid,
 commands and horizon, and RUN_DIR/eval/ is written as `legged-cmorl eval` would.
 
@@ -37,8 +37,7 @@ import numpy as np
 
 from legged_cmorl.io import atomic_write_text
 
-ALGOS = ("comoga", "ls", "lag", "cagrad-lag", "ppo-lag")
-BASELINE = "ppo-lag"
+BASELINE = "ppo-lag"  # the method the ratios are against: the field's default constrained baseline
 # the tracking evaluation's figures (`legged_cmorl.evaluate.tracking.tracking_summary`): what a user sees
 TRACKING = ("speed_end_max_lin_error", "speed_end_max_yaw_error", "walk_ratio", "energy_end_ratio", "cot_ratio",
             "max_fell")
@@ -46,11 +45,19 @@ METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_
            "feasible_fraction", "all_feasible", "fall_rate", "wall_time_s") + TRACKING
 
 
+def all_algos() -> tuple[str, ...]:
+    """Every registered algorithm (`legged_cmorl.algo.registry`), CoMOGA first."""
+    from legged_cmorl.algo.registry import algorithm_names
+
+    return algorithm_names()
+
+
 def _algos(text: str) -> list[str]:
     names = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [n for n in names if n not in ALGOS]
+    bad = [n for n in names if n not in all_algos()]
     if not names or bad:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list from {', '.join(ALGOS)}, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list from {', '.join(all_algos())}, "
+                                         f"got {text!r}")
     return list(dict.fromkeys(names))
 
 
@@ -88,7 +95,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "default the task's training iterations x num_envs x steps_per_env (the quadruped "
                              "4 300 800, the biped 6 144 000)")
     parser.add_argument("--seeds", type=_positive, default=3, help="seeds per method: 0..S-1 (default 3)")
-    parser.add_argument("--algos", type=_algos, default=list(ALGOS), help=f"methods (default {','.join(ALGOS)})")
+    parser.add_argument("--algos", type=_algos, default=None,
+                        help=f"comma-separated methods (default every one: {','.join(all_algos())})")
     parser.add_argument("--num-envs", type=_positive, default=512, help="parallel envs of every method (default 512)")
     parser.add_argument("--steps-per-env", type=_positive, default=24, help="rollout steps per iteration (default 24)")
     parser.add_argument("--grid", type=_at_least_two, default=None,
@@ -112,14 +120,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _default_config(algo: str, task: str) -> Any:
     """The config `legged-cmorl train --task TASK --algo ALGO` starts from: the defaults moved by the task's own
     (`runner.task_defaults`)."""
-    if algo == BASELINE:
-        from legged_cmorl.baselines import ppo_lag_config
+    from legged_cmorl.runner.config import make_config
 
-        return ppo_lag_config(task)
-    from legged_cmorl.runner.config import TrainConfig, apply_overrides
-    from legged_cmorl.runner.task_defaults import configure
-
-    return configure(TrainConfig, apply_overrides, [f"run.task={task}", f"run.algo={algo}"])
+    return make_config([f"run.task={task}", f"run.algo={algo}"])
 
 
 def default_iterations(task: str) -> int:
@@ -128,10 +131,8 @@ def default_iterations(task: str) -> int:
 
 
 def _apply(algo: str, config: Any, overrides: list[str]) -> Any:
-    if algo == BASELINE:
-        from legged_cmorl.baselines.config import apply_overrides
-    else:
-        from legged_cmorl.runner.config import apply_overrides
+    from legged_cmorl.runner.config import apply_overrides
+
     return apply_overrides(config, list(overrides))
 
 
@@ -201,7 +202,7 @@ def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, step
 
 def training_wall_time(run_dir: Path) -> float:
     """Sum of a run's logged `time/iteration` (metrics.jsonl); NaN when it is missing, unreadable or not finite."""
-    from legged_cmorl.baselines.curves import load_curve
+    from legged_cmorl.evaluate.curves import load_curve
 
     try:
         times = load_curve(run_dir).get("time/iteration")
@@ -212,9 +213,13 @@ def training_wall_time(run_dir: Path) -> float:
     return float(np.sum(times))
 
 
-def _train_ppo_lag(task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
-                   force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
-    from legged_cmorl.baselines import train_ppo_lag
+def _train_in_process(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
+                      force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
+    """An rsl_rl-trained method, in this process (rsl_rl's runner has no subprocess entry of its own here)."""
+    from legged_cmorl.runner.ppo_lag import train_ppo_lag
+
+    if algo != "ppo-lag":
+        raise ValueError(f"{algo}: only ppo-lag trains through rsl_rl's runner")
 
     start = time.perf_counter()
     try:
@@ -255,10 +260,9 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
 
 # ------------------------------------------------------------------------------------------------------ evaluation
 def _subject(run_dir: Path):
-    from legged_cmorl.baselines import is_baseline_run, subject_from_baseline_run
-    from legged_cmorl.evaluate import subject_from_run
+    from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run, subject_from_run
 
-    return subject_from_baseline_run(run_dir) if is_baseline_run(run_dir) else subject_from_run(run_dir)
+    return subject_from_rsl_rl_run(run_dir) if is_rsl_rl_run(run_dir) else subject_from_run(run_dir)
 
 
 def worst_violation(report: dict[str, Any], key: str = "costs") -> float:
@@ -394,7 +398,8 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
                   force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
                   log=None) -> dict[str, Any]:
-    from legged_cmorl.baselines.curves import load_curve, plot_learning_curves
+    from legged_cmorl.algo.registry import get_algorithm
+    from legged_cmorl.evaluate.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
     from legged_cmorl.runner.task_defaults import task_defaults
 
@@ -423,9 +428,8 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
             if train is None:
                 print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
                       flush=True)
-                train = (_train_ppo_lag if algo == BASELINE else
-                         lambda *a: _train_subprocess(algo, *a))(task, iterations, num_envs, steps_per_env, seed,
-                                                                 run_dir, force, own)
+                trains = _train_in_process if get_algorithm(algo).trainer == "rsl_rl" else _train_subprocess
+                train = trains(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force, own)
             else:
                 print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
             row = {"seed": seed, "run_dir": str(run_dir), **train}
@@ -440,7 +444,7 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
             else:
                 print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
             runs.append(row)
-            if train["status"] != "ok" and algo != BASELINE and train.get("returncode") == 2:
+            if train["status"] != "ok" and train.get("returncode") == 2:
                 # the trainer rejected the method itself (a usage error): other seeds would fail the same way
                 runs += [{"seed": s, "status": "failed", "error": row["error"], "skipped_after_usage_error": True}
                          for s in range(seed + 1, seeds)]
@@ -469,8 +473,8 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
 def main(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / f"bench-learn-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
-        doc = run_benchmark(args.task, args.budget, args.seeds, args.algos, args.num_envs, args.steps_per_env, out,
-                            grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
+        algos = args.algos or list(all_algos())
+        doc = run_benchmark(args.task, args.budget, args.seeds, algos, args.num_envs, args.steps_per_env, out, grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
                             reuse=args.reuse, overrides=args.overrides)
     except ValueError as exc:
         print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)

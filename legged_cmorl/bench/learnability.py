@@ -51,8 +51,7 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
     from rsl_rl.runners import OnPolicyRunner
     from tensordict import TensorDict
 
-    from legged_cmorl.baselines.config import rsl_rl_train_cfg
-    from legged_cmorl.baselines.ppo_lag import ppo_lag_config
+    from legged_cmorl.runner.ppo_lag import ppo_lag_config
     from legged_cmorl.envs import make
     from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
 
@@ -60,7 +59,7 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
     env = make(task, num_envs=num_envs, seed=seed, **config.run.env_overrides)
     one_hot = np.eye(env.num_objectives)[0]
     vec = RslRlVecEnv(env, preference=one_hot, cost_weights=np.zeros(env.num_constraints))
-    train_cfg = {**rsl_rl_train_cfg(config), "save_interval": 10**9, "check_for_nan": True}
+    train_cfg = {**config.train_cfg(), "save_interval": 10**9, "check_for_nan": True}
     torch.manual_seed(seed)
     torch.set_num_threads(config.run.torch_threads)
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints a block per iteration

@@ -4,7 +4,7 @@ Both algorithms run in this process on the same task, batch (num_envs x steps_pe
 `network` section: [128, 128] ELU, initial std 0.5), with the same torch thread count. Iterations are interleaved
 (CoMOGA, PPO, CoMOGA, ...) so a load change on a shared machine hits both alike; medians are reported. PPO is rsl_rl's
 `OnPolicyRunner.learn` untouched, configured exactly as the `ppo-lag` baseline trains it
-(`legged_cmorl.baselines.config.rsl_rl_train_cfg`, recorded in the JSON as `ppo_train_cfg`), on the env's rsl_rl
+(`legged_cmorl.algo.ppo_lag.rsl_rl_train_cfg`, recorded in the JSON as `ppo_train_cfg`), on the env's rsl_rl
 adapter (`legged_cmorl.envs.rsl_rl_env.RslRlVecEnv`, scalarised reward); its collection and learning times are the
 ones the runner itself measures. The rollout's cost depends on how the robots move (contacts, falls and resets), so
 the two policies must start from the same action noise: PPO with rsl_rl's default std 1.0 collected about 9 % faster
@@ -50,12 +50,12 @@ def _ppo_runner(env: Any, steps: int, network: Any):
     std and PPO settings), on this batch; only logging and checkpointing are switched off."""
     from rsl_rl.runners import OnPolicyRunner
 
-    from legged_cmorl.baselines.config import PpoLagConfig, rsl_rl_train_cfg
+    from legged_cmorl.runner.config import PpoLagConfig
     from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
 
     baseline = PpoLagConfig(network=network)
     baseline.run.num_envs, baseline.run.steps_per_env = env.num_envs, steps
-    cfg = {**rsl_rl_train_cfg(baseline), "save_interval": 10**9, "multi_gpu": None, "experiment_name": "bench",
+    cfg = {**baseline.train_cfg(), "save_interval": 10**9, "multi_gpu": None, "experiment_name": "bench",
            "run_name": "", "check_for_nan": True}
     vec = RslRlVecEnv(env)
     import contextlib

@@ -87,8 +87,7 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.evaluate.tracking import TrackingConfig, format_tracking_summary
     from legged_cmorl.evaluate.report import format_table
     from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
-    from legged_cmorl.baselines import is_baseline_run, subject_from_baseline_run
-    from legged_cmorl.evaluate.subjects import subject_from_run
+    from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run, subject_from_run
 
     try:
         source = args.run_dir
@@ -99,8 +98,8 @@ def main(args: argparse.Namespace) -> int:
         elif args.task is not None:
             raise ValueError("--task picks a shipped policy; with a RUN_DIR its task is the run's")
         # Every method is scored by the same code: rsl_rl baseline runs get their own loader, nothing else differs.
-        if is_baseline_run(source):
-            subject = subject_from_baseline_run(source)
+        if is_rsl_rl_run(source):
+            subject = subject_from_rsl_rl_run(source)
         else:
             subject = subject_from_run(source)
         out_dir = output_folder(subject.run_dir, subject.task, args.out)

@@ -8,6 +8,9 @@ them all, so their fronts are comparable by construction.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,18 +59,13 @@ def checked_run_config(checkpoint: Path, meta: dict[str, Any]) -> Any:
     A config.json that is not a valid training config, or that trained another task than the checkpoint's, is a
     CheckpointError: the folder is not what it claims, so nothing read from it can be trusted to belong together.
     """
-    import json
-
-    from legged_cmorl.baselines.config import PpoLagConfig
-    from legged_cmorl.runner.config import TrainConfig
+    from legged_cmorl.runner.config import load_config_file
 
     path = run_dir_of(checkpoint) / "config.json"
     if not path.exists():
         return None
     try:
-        data = json.loads(path.read_text())
-        ppo_lag = isinstance(data, dict) and isinstance(data.get("run"), dict) and data["run"].get("algo") == "ppo-lag"
-        config = (PpoLagConfig if ppo_lag else TrainConfig).from_dict(data)
+        config = load_config_file(path)
     except (OSError, ValueError) as exc:  # ConfigError and JSONDecodeError are ValueErrors
         raise CheckpointError(f"{path}: not a valid run config ({exc})") from exc
     if config.run.task != meta["task"]:
@@ -173,3 +171,57 @@ def subject_from_rsl_rl(
         task_overrides=overrides, algo=algo, source=str(path), iteration=int(loaded.get("iter", 0) or 0),
         run_dir=run_dir_of(path),
     )
+
+
+def _run_folder(path: Path) -> Path:
+    """RUN_DIR for RUN_DIR itself, RUN_DIR/checkpoints/x.pt or (the old layout) RUN_DIR/rsl_rl/model_N.pt."""
+    if path.is_file():
+        return path.parent.parent if path.parent.name in ("checkpoints", "rsl_rl") else path.parent
+    return path
+
+
+def _config(run_dir: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((run_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def is_rsl_rl_run(path: str | os.PathLike) -> bool:
+    """True for the run folder of an algorithm trained by rsl_rl's runner (config.json with such a run.algo and an
+    "rsl_rl" train_cfg) or a checkpoint inside one."""
+    from legged_cmorl.algo.registry import algorithm_names
+
+    data = _config(_run_folder(Path(path)))
+    if data is None:
+        return False
+    run = data.get("run")
+    return (isinstance(run, dict) and run.get("algo") in algorithm_names("rsl_rl")
+            and isinstance(data.get("rsl_rl"), dict))
+
+
+def subject_from_rsl_rl_run(path: str | os.PathLike) -> EvalSubject:
+    """An `EvalSubject` for an rsl_rl-trained run folder (its checkpoints/latest.pt) or one of its checkpoint files
+    (checkpoints/iter_N.pt; the old layout's rsl_rl/model_N.pt)."""
+    from legged_cmorl.runner.ppo_lag import latest_checkpoint
+
+    path = Path(path)
+    run_dir = _run_folder(path)
+    if not is_rsl_rl_run(path):
+        raise CheckpointError(f"{path}: not an rsl_rl run folder (expected config.json with run.algo one of the "
+                              f"rsl_rl-trained algorithms and an 'rsl_rl' train_cfg)")
+    data = _config(run_dir)
+    assert data is not None
+    checkpoint = path if path.is_file() else latest_checkpoint(run_dir)
+    if checkpoint is None:
+        raise CheckpointError(f"{run_dir}: no checkpoint (checkpoints/latest.pt) yet")
+    run = data["run"]
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the models it builds; keep stdout clean
+        subject = subject_from_rsl_rl(checkpoint, data["rsl_rl"], task=run["task"],
+                                      task_overrides=dict(run.get("env_overrides") or {}), algo=run["algo"])
+    subject.run_dir = run_dir
+    subject.iteration = subject.iteration + 1  # rsl_rl stores the 0-based index of the last iteration done
+    gamma = (data.get("ppo_lag") or {}).get("gamma")
+    subject.gamma = float(gamma) if isinstance(gamma, (int, float)) else None
+    return subject

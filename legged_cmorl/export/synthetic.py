@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from legged_cmorl.algo.modules import NetworkConfig, UniversalActor, build_actor
-from legged_cmorl.checkpoint import CHECKPOINT_FORMAT
+from legged_cmorl.checkpoint import make_payload
 
 
 def random_actor(obs_dim: int, num_objectives: int, action_dim: int, config: NetworkConfig | None = None,
@@ -43,19 +43,7 @@ def checkpoint_payload(actor: UniversalActor, task: str, objective_names: list[s
     """A policy-only checkpoint dict in the `legged_cmorl.checkpoint` format, for `save_checkpoint`."""
     if len(objective_names) != actor.num_objectives:
         raise ValueError(f"objective_names: expected {actor.num_objectives} names, got {len(objective_names)}")
-    return {
-        "format": CHECKPOINT_FORMAT,
-        "run_id": run_id,
-        "iteration": int(iteration),
-        "algo": "comoga",
-        "task": task,
-        "task_overrides": dict(task_overrides or {}),
-        "obs_dim": actor.obs_dim,
-        "action_dim": actor.action_dim,
-        "num_objectives": actor.num_objectives,
-        "num_constraints": len(constraint_names),
-        "objective_names": list(objective_names),
-        "constraint_names": list(constraint_names),
-        "network": (config or NetworkConfig()).to_dict(),
-        "actor": actor.state_dict(),
-    }
+    return make_payload(run_id=run_id, iteration=iteration, algo="comoga", task=task,
+                        task_overrides=dict(task_overrides or {}), obs_dim=actor.obs_dim, action_dim=actor.action_dim,
+                        objective_names=list(objective_names), constraint_names=list(constraint_names),
+                        network=(config or NetworkConfig()).to_dict(), actor=actor.state_dict())

@@ -11,13 +11,14 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from legged_cmorl.argtypes import int_in_range, seed
 from legged_cmorl.checkpoint import CheckpointError
-from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, TrainConfig, make_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
     parser.add_argument("--algo", default=None,
-                        help="comoga (default) or a baseline: ls, lag, cagrad-lag (this trainer), ppo-lag (rsl_rl)")
+                        help="the algorithm (legged_cmorl.algo.registry): comoga (default), ls, lag, cagrad-lag "
+                             "(the universal trainer) or ppo-lag (rsl_rl's runner)")
     parser.add_argument("--iterations", type=int_in_range(0), default=None,
                         help="total training iterations (also on --resume); default the task's (350; the biped 500, "
                              "legged_cmorl/runner/task_defaults.py)")
@@ -31,24 +32,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def build_config(args: argparse.Namespace) -> TrainConfig:
-    """The defaults, then the task's own (`runner.task_defaults`), then the flags and `--set` items."""
-    from legged_cmorl.runner.task_defaults import configure
-
+def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
+    """The algorithm's defaults, then the task's own (`runner.task_defaults`), then the flags and `--set` items."""
     flat = []
     for key, value in (("task", args.task), ("algo", args.algo), ("iterations", args.iterations),
                        ("num_envs", args.num_envs), ("seed", args.seed)):
         if value is not None:
             flat.append(f"run.{key}={value}")
-    return configure(TrainConfig, apply_overrides, flat + list(args.overrides))
+    return make_config(flat + list(args.overrides))
 
 
 def main(args: argparse.Namespace) -> int:
     from legged_cmorl.runner.next_steps import next_commands_text
     from legged_cmorl.runner.session import RunDirError, Session
 
-    if args.algo == "ppo-lag":  # stock rsl_rl PPO-Lagrangian: its own runner (legged_cmorl.baselines)
-        from legged_cmorl.baselines import main_from_train_args
+    from legged_cmorl.algo.registry import get_algorithm
+
+    try:
+        rsl_rl = args.algo is not None and get_algorithm(args.algo).trainer == "rsl_rl"
+    except ValueError as exc:
+        print(f"error: --algo: {exc}", file=sys.stderr)
+        return 2
+    if rsl_rl:  # rsl_rl's own runner trains it (legged_cmorl.runner.ppo_lag)
+        from legged_cmorl.runner.ppo_lag import main_from_train_args
 
         return int(main_from_train_args(args))
     try:
@@ -66,6 +72,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"resuming {session.run_dir} at iteration {session.resumed_from}{note}", file=sys.stderr)
         else:
             config = build_config(args)
+            if not isinstance(config, TrainConfig):
+                raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass --algo {config.run.algo}")
             session = Session.new(config, args.run_dir, force=args.force)
             print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
     except (ConfigError, CheckpointError, RunDirError, ValueError) as exc:

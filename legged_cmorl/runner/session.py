@@ -122,6 +122,8 @@ class Session:
         if not (run_dir / "config.json").is_file():
             raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
         config = load_config_file(run_dir / "config.json")
+        if not isinstance(config, TrainConfig):
+            raise RunDirError(f"{run_dir}: a {config.run.algo} run (rsl_rl's runner) cannot be resumed; start a new one")
         payload = load_checkpoint(run_dir)
         if iterations is not None:
             config.run.iterations = int(iterations)

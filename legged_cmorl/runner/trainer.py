@@ -17,9 +17,9 @@ import torch
 from legged_cmorl.algo.comoga_update import AggregateFn, ComogaUpdater, group_slices
 from legged_cmorl.algo.modules import build_actor, build_critic
 from legged_cmorl.algo.storage import RolloutStorage
-from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, CheckpointError
+from legged_cmorl.checkpoint import CheckpointError, make_payload
 from legged_cmorl.policy import validate_preference
-from legged_cmorl.runner.config import TrainConfig, training_thresholds, with_legacy_values
+from legged_cmorl.runner.config import TrainConfig, training_thresholds
 
 
 def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives: int, method: str,
@@ -35,22 +35,6 @@ def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives
     elif method != "dirichlet":
         raise ValueError(f"preference_sampling: expected 'dirichlet' or 'hybrid', got {method!r}")
     return w.astype(np.float32)
-
-
-def upgrade_two_critic_state(state: dict[str, Any]) -> dict[str, Any]:
-    """A trainer state with `reward_critic` / `cost_critic` and their two value scales (checkpoints written before
-    the critics became one N + M-head module) in today's layout: the same weights, as a `CriticPair`."""
-    state = dict(state)
-    critic = {f"reward.{k}": v for k, v in state.pop("reward_critic").items()}
-    critic.update({f"cost.{k}": v for k, v in state.pop("cost_critic").items()})
-    state["critic"] = critic
-    updater = dict(state["updater"])
-    reward, cost = updater.pop("reward_scale"), updater.pop("cost_scale")
-    updater["value_scale"] = {"mean": torch.cat([reward["mean"], cost["mean"]]),
-                              "std": torch.cat([reward["std"], cost["std"]]),
-                              "initialised": bool(reward["initialised"] and cost["initialised"])}
-    state["updater"] = updater
-    return state
 
 
 class Trainer:
@@ -214,8 +198,6 @@ class Trainer:
     def load_state_dict(self, state: dict[str, Any], actor_state: dict[str, Any]) -> bool:
         """Restore everything; returns True when the env's own state was restored (exact resume)."""
         self.actor.load_state_dict(actor_state)
-        if "reward_critic" in state:  # written before the two critics became one module (separate trunks)
-            state = upgrade_two_critic_state(state)
         self.critic.load_state_dict(state["critic"])
         self.updater.load_state_dict(state["updater"])
         self.generator.set_state(state["generator"])
@@ -238,25 +220,13 @@ class Trainer:
         overrides = getattr(env, "overrides", None)
         if overrides is None:
             overrides = dict(self.config.run.env_overrides)
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "run_id": run_id,
-            "iteration": self.iteration,
-            "algo": self.config.run.algo,
-            "task": getattr(env, "task", self.config.run.task),
-            "task_overrides": dict(overrides),
-            "obs_dim": int(env.obs_dim),
-            "action_dim": int(env.action_dim),
-            "num_objectives": self.num_objectives,
-            "num_constraints": self.num_constraints,
-            "objective_names": list(env.objective_names),
-            "constraint_names": list(env.constraint_names),
-            "constraint_thresholds": [float(x) for x in env.constraint_thresholds],
-            "gamma": self.config.comoga.gamma,
-            "network": self.config.network.to_dict(),
-            "actor": self.actor.state_dict(),
-            "trainer_state": self.state_dict(),
-        }
+        return make_payload(
+            run_id=run_id, iteration=self.iteration, algo=self.config.run.algo,
+            task=getattr(env, "task", self.config.run.task), task_overrides=dict(overrides),
+            obs_dim=int(env.obs_dim), action_dim=int(env.action_dim), objective_names=list(env.objective_names),
+            constraint_names=list(env.constraint_names),
+            constraint_thresholds=[float(x) for x in env.constraint_thresholds], gamma=self.config.comoga.gamma,
+            network=self.config.network.to_dict(), actor=self.actor.state_dict(), trainer_state=self.state_dict())
 
 
 def check_resumable(payload: dict[str, Any], trainer: Trainer) -> None:
@@ -267,10 +237,9 @@ def check_resumable(payload: dict[str, Any], trainer: Trainer) -> None:
                 "obs_dim": int(env.obs_dim), "action_dim": int(env.action_dim),
                 "num_objectives": trainer.num_objectives, "num_constraints": trainer.num_constraints,
                 "network": trainer.config.network.to_dict()}
-    recorded = {**payload, "network": with_legacy_values({"network": payload.get("network")})["network"]}
     for key, value in expected.items():
-        if recorded.get(key) != value:
-            raise CheckpointError(f"{path}: {key}: expected {value!r} (this run), got {recorded.get(key)!r}")
+        if payload.get(key) != value:
+            raise CheckpointError(f"{path}: {key}: expected {value!r} (this run), got {payload.get(key)!r}")
     if "trainer_state" not in payload or not isinstance(payload["trainer_state"], dict):
         raise CheckpointError(f"{path}: trainer_state: expected the trainer's state (a policy-only checkpoint "
                               f"cannot be resumed)")

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 
 from legged_cmorl.algo.modules import NetworkConfig, build_actor
-from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from legged_cmorl.checkpoint import env_record, make_payload, save_checkpoint
 
 
 def universal_actor_state(actor_state: dict[str, torch.Tensor], obs_dim: int, num_objectives: int,
@@ -53,18 +53,10 @@ def save_ppo_lag_checkpoint(folder: Path, env: Any, network: NetworkConfig, gamm
                             rsl_rl_state: dict[str, Any]) -> Path:
     """checkpoints/iter_NNNNNN.pt and latest.pt from rsl_rl's saved dict (its "iter" is 0-based, N = iter + 1)."""
     iteration = int(rsl_rl_state["iter"]) + 1
-    payload = {
-        "format": CHECKPOINT_FORMAT, "run_id": run_id, "iteration": iteration, "algo": "ppo-lag",
-        "task": env.task, "task_overrides": dict(env.overrides), "obs_dim": int(env.obs_dim),
-        "action_dim": int(env.action_dim), "num_objectives": int(env.num_objectives),
-        "num_constraints": int(env.num_constraints), "objective_names": list(env.objective_names),
-        "constraint_names": list(env.constraint_names),
-        "constraint_thresholds": [float(x) for x in env.constraint_thresholds], "gamma": float(gamma),
-        "network": network.to_dict(),
-        "actor": universal_actor_state(rsl_rl_state["actor_state_dict"], int(env.obs_dim), int(env.num_objectives),
-                                       int(env.action_dim), network),
-        "rsl_rl_state": rsl_rl_state,
-    }
+    actor = universal_actor_state(rsl_rl_state["actor_state_dict"], int(env.obs_dim), int(env.num_objectives),
+                                  int(env.action_dim), network)
+    payload = make_payload(run_id=run_id, iteration=iteration, algo="ppo-lag", **env_record(env),
+                           gamma=float(gamma), network=network.to_dict(), actor=actor, rsl_rl_state=rsl_rl_state)
     path = folder / f"iter_{iteration:06d}.pt"
     save_checkpoint(path, payload)
     save_checkpoint(folder / "latest.pt", payload)

@@ -1,27 +1,26 @@
-"""Configuration of the PPO-Lagrangian baseline: plain dataclasses saved in RUN_DIR/config.json.
+"""PPO-Lagrangian (ppo-lag): stock rsl_rl PPO on w . r - lambda . c, with w in the observation.
 
-The defaults match the CoMOGA trainer's where the two share a meaning (`legged_cmorl.runner.config`): 512 envs x 24
-steps per iteration, gamma 0.99, GAE lambda 0.95, fall cost 1, Dirichlet(1) preferences, [128, 128] ELU networks
-with initial std 1, one torch thread. PPO's own settings are rsl_rl's defaults for legged robots.
+The algorithm is rsl_rl's PPO and `OnPolicyRunner`, untouched; what is Lagrangian lives in the env it trains on
+(`legged_cmorl.algo.ppo_lag_env.PreferenceLagrangianVecEnv`) and the multipliers (`legged_cmorl.algo.multipliers`).
+This module owns its settings (the `ppo_lag` config section) and the rsl_rl `train_cfg` they become. Where a setting
+shares a meaning with the CoMOGA family's (gamma, GAE lambda, fall cost, cost margin, Dirichlet preferences) its
+default is the same; PPO's own settings are rsl_rl's defaults for legged robots.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from legged_cmorl.algo.modules import NetworkConfig
-from legged_cmorl.runner.config import (ConfigError, RunConfig, apply_dotted_overrides, check_settings, fill_sections,
-                                        network_checks, run_checks)
-
-
-# One error type for every config: the baselines take `--set` exactly as the CoMOGA trainer does.
-BaselineConfigError = ConfigError
+from legged_cmorl.algo.registry import Algorithm
+from legged_cmorl.settings import Check
 
 
 @dataclass
 class PpoLagSettings:
+    """The `ppo_lag` config section: PPO's settings (rsl_rl's names) and the Lagrangian's."""
+
     gamma: float = 0.99
     lam: float = 0.95
     learning_rate: float = 1e-3
@@ -29,7 +28,9 @@ class PpoLagSettings:
     num_mini_batches: int = 4
     clip_param: float = 0.2
     value_loss_coef: float = 1.0
-    entropy_coef: float = 0.0  # 0.01 with std 1.0 grew the std to 1.27 and the quadruped stood; 0.0 with std 0.5 walked
+    # rsl_rl's legged-robot default is 0.01; on these tasks an entropy bonus grows the action std until the robot
+    # stops walking, so none by default
+    entropy_coef: float = 0.0
     desired_kl: float = 0.01
     schedule: str = "adaptive"
     max_grad_norm: float = 1.0
@@ -42,37 +43,14 @@ class PpoLagSettings:
     cost_margin: float = 0.15
 
 
-@dataclass
-class PpoLagConfig:
-    # the run and network sections are the CoMOGA trainer's own, so "same budget, same networks" is one definition
-    run: RunConfig = field(default_factory=lambda: RunConfig(algo="ppo-lag"))
-    ppo_lag: PpoLagSettings = field(default_factory=PpoLagSettings)
-    network: NetworkConfig = field(default_factory=NetworkConfig)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "PpoLagConfig":
-        """Rebuild from config.json's sections (other top-level keys, e.g. "rsl_rl", are ignored)."""
-        return fill_sections(cls(), data, validate, sections=("run", "ppo_lag", "network"))
-
-
-def apply_overrides(config: PpoLagConfig, overrides: list[str]) -> PpoLagConfig:
-    """`KEY=VALUE` strings, as `legged-cmorl train --set`."""
-    return apply_dotted_overrides(config, overrides, validate)
-
-
-def validate(config: PpoLagConfig) -> None:
-    """Every number finite and each setting in its range (the run and network checks are the trainer's own)."""
-    run, p = config.run, config.ppo_lag
-    checks = [(run.algo == "ppo-lag", "run.algo", "'ppo-lag'", run.algo)] + run_checks(run) + [
-        (run.iterations >= 1, "run.iterations", "an integer >= 1", run.iterations),
+def ppo_lag_checks(p: PpoLagSettings, num_envs: int, steps_per_env: int) -> list[Check]:
+    """The range of every `ppo_lag.*` setting (the batch size bounds the minibatch count)."""
+    return [
         (0.0 < p.gamma < 1.0, "ppo_lag.gamma", "a number in (0, 1)", p.gamma),
         (0.0 <= p.lam <= 1.0, "ppo_lag.lam", "a number in [0, 1]", p.lam),
         (p.learning_rate > 0, "ppo_lag.learning_rate", "a number > 0", p.learning_rate),
         (p.num_learning_epochs >= 1, "ppo_lag.num_learning_epochs", "an integer >= 1", p.num_learning_epochs),
-        (1 <= p.num_mini_batches <= run.num_envs * run.steps_per_env, "ppo_lag.num_mini_batches",
+        (1 <= p.num_mini_batches <= num_envs * steps_per_env, "ppo_lag.num_mini_batches",
          "an integer in [1, num_envs * steps_per_env]", p.num_mini_batches),
         (p.clip_param > 0, "ppo_lag.clip_param", "a number > 0", p.clip_param),
         (p.value_loss_coef >= 0, "ppo_lag.value_loss_coef", "a number >= 0", p.value_loss_coef),
@@ -85,16 +63,16 @@ def validate(config: PpoLagConfig) -> None:
         (p.multiplier_init >= 0, "ppo_lag.multiplier_init", "a number >= 0", p.multiplier_init),
         (p.fall_cost >= 0, "ppo_lag.fall_cost", "a number >= 0", p.fall_cost),
         (0.0 <= p.cost_margin < 1.0, "ppo_lag.cost_margin", "a share in [0, 1)", p.cost_margin),
-    ] + network_checks(config.network)
-    check_settings(config, checks)
+    ]
 
 
-def rsl_rl_train_cfg(config: PpoLagConfig) -> dict[str, Any]:
+def rsl_rl_train_cfg(p: PpoLagSettings, network: NetworkConfig, steps_per_env: int, save_interval: int
+                     ) -> dict[str, Any]:
     """The OnPolicyRunner `train_cfg` dict (JSON-serialisable; kept in config.json so eval can rebuild the actor)."""
-    p, net = config.ppo_lag, config.network
+    net = network
     return {
-        "num_steps_per_env": config.run.steps_per_env,
-        "save_interval": config.run.save_interval,
+        "num_steps_per_env": steps_per_env,
+        "save_interval": save_interval,
         "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
         "algorithm": {
             "class_name": "PPO", "num_learning_epochs": p.num_learning_epochs, "num_mini_batches": p.num_mini_batches,
@@ -109,3 +87,7 @@ def rsl_rl_train_cfg(config: PpoLagConfig) -> dict[str, Any]:
                    "obs_normalization": True},
         "logger": "tensorboard",
     }
+
+
+ALGORITHMS = (Algorithm("ppo-lag", "stock rsl_rl PPO on w . r - lambda . c, preference in the observation",
+                        trainer="rsl_rl"),)

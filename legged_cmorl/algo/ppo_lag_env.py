@@ -15,7 +15,7 @@ weights), and why:
   sum(lambda). Without it, ending an episode would be a way to stop paying costs.
 
 Per-iteration statistics (mean objectives, costs, multipliers, falls) are handed to `on_iteration`, which the
-baseline runner uses to write metrics.jsonl.
+ppo-lag runner (`legged_cmorl.runner.ppo_lag`) writes to metrics.jsonl.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from legged_cmorl.baselines.multipliers import LagrangeMultipliers
+from legged_cmorl.algo.multipliers import LagrangeMultipliers
 from legged_cmorl.envs.env import LocomotionEnv
 from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
 

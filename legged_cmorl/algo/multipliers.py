@@ -11,9 +11,10 @@ constraint is never rewarded, only released).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
+import torch
 
 
 def _vector(value: Sequence[float] | np.ndarray, count: int, name: str) -> np.ndarray:
@@ -21,6 +22,16 @@ def _vector(value: Sequence[float] | np.ndarray, count: int, name: str) -> np.nd
     if arr.shape != (count,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: expected {count} finite numbers (one per constraint), got {arr.tolist()}")
     return arr
+
+
+def checked_multipliers(value: Any, count: int) -> np.ndarray:
+    """`value` (a tensor or numbers) as `count` float64 multipliers, ValueError unless all are finite and >= 0."""
+    lam = np.asarray(
+        value.detach().cpu() if isinstance(value, torch.Tensor) else value, dtype=np.float64
+    ).reshape(-1)
+    if lam.shape != (count,) or not np.all(np.isfinite(lam)) or np.any(lam < 0):
+        raise ValueError(f"multipliers: expected {count} finite numbers >= 0 (one per constraint), got {lam.tolist()}")
+    return lam
 
 
 @dataclass

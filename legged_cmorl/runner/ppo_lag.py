@@ -1,6 +1,6 @@
-"""PPO-Lagrangian baseline: stock rsl_rl `OnPolicyRunner` + PPO on w . r - lambda . c with w in the observation.
+"""The ppo-lag trainer: stock rsl_rl `OnPolicyRunner` + PPO on w . r - lambda . c with w in the observation.
 
-    from legged_cmorl.baselines import train_ppo_lag
+    from legged_cmorl.runner.ppo_lag import train_ppo_lag
     summary = train_ppo_lag("quadruped", iterations=200, num_envs=512, seed=0, run_dir="runs/ppo-lag")
 
 The runner and the PPO update are rsl_rl's, untouched; everything Lagrangian lives in the env it trains on
@@ -10,7 +10,7 @@ Run folder (RUN_DIR), the layout of every algorithm (docs/training.md):
     config.json      this package's config (run / ppo_lag / network), "rsl_rl": the runner's train_cfg (eval rebuilds
                      the actor from it), "env": names and per-step thresholds
     checkpoints/     iter_NNNNNN.pt (N iterations done: every save_interval iterations and the last one) and
-                     latest.pt, in the project's checkpoint format (`baselines.checkpoints`: the actor converted to a
+                     latest.pt, in the project's checkpoint format (`runner.ppo_lag_checkpoints`: the actor converted to a
                      UniversalActor, plus rsl_rl's own saved dict); the runner's save() is pointed here
     tb/              the runner's log_dir: its TensorBoard events (rsl_rl's own tags)
     metrics.jsonl    one row per iteration: objectives/*, costs/*, multipliers/*, env_steps, time/iteration, ...
@@ -30,15 +30,8 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from legged_cmorl.baselines.config import (
-    BaselineConfigError,
-    PpoLagConfig,
-    apply_overrides,
-    rsl_rl_train_cfg,
-    validate,
-)
 from legged_cmorl.io import atomic_write_text
-from legged_cmorl.runner.config import training_thresholds
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, apply_overrides, training_thresholds, validate_ppo_lag
 
 FORMAT = "legged-cmorl-baseline/1"
 RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb", "multipliers.json", "summary.json", "train.log")
@@ -47,10 +40,10 @@ LEGACY_LOG_DIR = "rsl_rl"  # runs written before the common layout: rsl_rl/model
 
 def _prepare_run_dir(run_dir: Path, force: bool) -> None:
     if run_dir.exists() and not run_dir.is_dir():
-        raise BaselineConfigError(f"run_dir: expected a folder for the run, found a file at {run_dir}")
+        raise ConfigError(f"run_dir: expected a folder for the run, found a file at {run_dir}")
     found = [name for name in RUN_MARKERS + (LEGACY_LOG_DIR,) if (run_dir / name).exists()]
     if found and not force:
-        raise BaselineConfigError(f"run_dir: {run_dir} already holds a run ({', '.join(found)}); pass force=True "
+        raise ConfigError(f"run_dir: {run_dir} already holds a run ({', '.join(found)}); pass force=True "
                                   f"(--force) to replace it")
     run_dir.mkdir(parents=True, exist_ok=True)
     for name in found:
@@ -113,17 +106,17 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     import torch
     from rsl_rl.runners import OnPolicyRunner
 
-    from legged_cmorl.baselines.checkpoints import save_ppo_lag_checkpoint
-    from legged_cmorl.baselines.multipliers import LagrangeMultipliers
-    from legged_cmorl.baselines.preference_env import PreferenceLagrangianVecEnv
+    from legged_cmorl.algo.multipliers import LagrangeMultipliers
+    from legged_cmorl.algo.ppo_lag_env import PreferenceLagrangianVecEnv
     from legged_cmorl.envs import make
+    from legged_cmorl.runner.ppo_lag_checkpoints import save_ppo_lag_checkpoint
 
-    validate(config)
+    validate_ppo_lag(config)
     run_cfg, p = config.run, config.ppo_lag
     run_dir = Path(run_dir)
     env = make(run_cfg.task, num_envs=run_cfg.num_envs, seed=run_cfg.seed, **run_cfg.env_overrides)
     _prepare_run_dir(run_dir, force)  # only after the env accepted the task and its overrides
-    train_cfg = rsl_rl_train_cfg(config)
+    train_cfg = config.train_cfg()
     document = {"format": FORMAT, **config.to_dict(), "rsl_rl": copy.deepcopy(train_cfg),
                 "env": {"task": env.task, "overrides": env.overrides, "obs_dim": env.obs_dim,
                         "objective_names": list(env.objective_names), "constraint_names": list(env.constraint_names),
@@ -182,11 +175,13 @@ def ppo_lag_config(task: str | None = None, iterations: int | None = None, num_e
     """The config `legged-cmorl train --algo ppo-lag` trains: the defaults, then the task's own
     (`runner.task_defaults`: the biped's iterations and cost margin), then these knobs (None: not given) and the
     `--set KEY=VALUE` strings (e.g. "ppo_lag.multiplier_lr=0.1", "run.env_overrides.randomize=false")."""
-    from legged_cmorl.runner.task_defaults import configure
+    from legged_cmorl.runner.config import make_config
 
-    flags = [f"run.{key}={value}" for key, value in (("task", task), ("iterations", iterations),
+    flags = [f"run.{key}={value}" for key, value in (("algo", "ppo-lag"), ("task", task), ("iterations", iterations),
                                                       ("num_envs", num_envs), ("seed", seed)) if value is not None]
-    return configure(PpoLagConfig, apply_overrides, flags + list(overrides or []))
+    config = make_config(flags + list(overrides or []))
+    assert isinstance(config, PpoLagConfig)
+    return config
 
 
 def train_ppo_lag(task: str | None = None, iterations: int | None = None, num_envs: int | None = None,
@@ -214,7 +209,7 @@ def main_from_train_args(args: Any) -> int:
             overrides=list(args.overrides or []), force=bool(args.force),
             console=None if getattr(args, "no_progress", False) else sys.stderr,
         )
-    except ValueError as exc:  # BaselineConfigError and the env's unknown task / override errors
+    except ValueError as exc:  # ConfigError and the env's unknown task / override errors
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
