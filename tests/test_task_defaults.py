@@ -12,7 +12,7 @@ import pytest
 from legged_cmorl.baselines import PpoLagConfig, ppo_lag_config
 from legged_cmorl.bench.learn import (default_iterations, expected_changes, markdown_table, method_settings,
                                      reusable_run, summarise)
-from legged_cmorl.commands.tasks import describe
+from legged_cmorl.cli.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
 from legged_cmorl.runner.config import ConfigError, TrainConfig, changed_settings

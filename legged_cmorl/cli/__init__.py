@@ -1,8 +1,9 @@
 """The `legged-cmorl` command line.
 
 Each sub-command lives in its own module that defines ``add_arguments(parser)`` and ``main(args) -> int``; this
-file only maps names to modules. Only the chosen command's module is imported, so ``legged-cmorl tasks`` does not pay
-for importing torch and viser. Adding a command means adding one line to ``COMMANDS`` (or ``BENCHMARKS``).
+package maps names to modules (``tasks``, the one command without a layer of its own, is ``cli.tasks``). Only the
+chosen command's module is imported, so ``legged-cmorl tasks`` does not pay for importing torch and viser. Adding a
+command means adding one line to ``COMMANDS`` (or ``BENCHMARKS``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Sequence
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "tasks": ("legged_cmorl.commands.tasks", "list tasks with their objectives, constraints and thresholds"),
+    "tasks": ("legged_cmorl.cli.tasks", "list tasks with their objectives, constraints and thresholds"),
     "train": ("legged_cmorl.runner.cli", "train a preference-conditioned policy (CoMOGA or a baseline)"),
     "eval": ("legged_cmorl.evaluate.cli", "evaluate a run on a preference grid: CP front, HV, plots"),
     "explore": ("apps.explorer.cli", "open the viser preference explorer in a browser"),
