@@ -29,15 +29,15 @@ from typing import Any, Callable
 import numpy as np
 import viser
 
-from apps.explorer import simplex
-from apps.explorer.frontplot import front_image
-from apps.explorer.guard import InputGuard, OriginGuard, origin_allowed
-from apps.explorer.readouts import SECONDS_AXIS, readout_html, tracking_readout
-from apps.explorer.recording import StateBuffer, write_video
-from apps.explorer.render import RenderThread, SideCamera
-from apps.explorer.runs import LoadedRun
-from apps.explorer.scene import SceneStream
-from apps.explorer.sim import MAX_LANES, LiveSim, Pacer
+from . import simplex
+from .frontplot import front_image
+from .guard import InputGuard, OriginGuard, origin_allowed
+from .readouts import SECONDS_AXIS, readout_html, tracking_readout
+from .recording import StateBuffer, write_video
+from .render import RenderThread, SideCamera
+from .runs import LoadedRun
+from .scene import SceneStream
+from .sim import MAX_LANES, LiveSim, Pacer
 
 LANE_SPACING = 0.8  # m between robots side by side
 PLOT_STEPS = 250  # control steps shown in the live plots (5 s at 50 Hz)

@@ -48,7 +48,7 @@ def check_bindable(host: str, port: int) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from apps.explorer.runs import ExplorerError, load_run, load_runs
+    from .runs import ExplorerError, load_run, load_runs
 
     try:
         from legged_cmorl.envs import list_tasks
@@ -73,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"legged-cmorl explore: {exc}", file=sys.stderr)
         return 2
 
-    from apps.explorer.app import AppConfig, ExplorerApp
+    from .app import AppConfig, ExplorerApp
 
     config = AppConfig(host=args.host, port=args.port, lanes=args.robots, seed=args.seed,
                        record_dir=args.record_dir, record_seconds=args.record_seconds, render_hz=args.render_hz,

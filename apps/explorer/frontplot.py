@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from apps.explorer.runs import Front  # noqa: E402
+from .runs import Front  # noqa: E402
 
 
 def front_image(front: Front, current: int | None, axes: tuple[int, int] = (0, 1),

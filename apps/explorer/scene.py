@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from apps.explorer.geometry import capsule_mesh, cylinder_mesh
+from .geometry import capsule_mesh, cylinder_mesh
 
 VISIBLE_GROUPS = (0, 1, 2)  # what MuJoCo's own viewer draws by default
 PLANE_EXTENT = 40.0  # m, the half size drawn for an infinite (size 0) plane

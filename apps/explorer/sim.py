@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from apps.explorer import simplex
 from legged_cmorl.envs import terms
 from legged_cmorl.policy import TrainedPolicy
+
+from . import simplex
 
 LIVE_OVERRIDES = {"resample_commands": False, "randomize": False, "episode_length_s": 3600.0}
 MAX_LANES = 3
