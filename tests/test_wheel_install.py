@@ -1,4 +1,6 @@
-"""A non-editable install works: the wheel carries the robots and the shipped policies, and runs a task.
+"""A non-editable install works: the wheel carries the robots, the shipped policies and the apps (as the package
+legged_cmorl_apps, no top-level `apps`), runs a task and the apps' commands, and says in one line when the apps are
+missing.
 
 The wheel is built from a copy of the sources (so no build/ folder of the checkout leaks stale files into it) with
 `pip wheel --no-deps --no-build-isolation`, and installed with `--no-deps --no-index` into a fresh venv whose only
@@ -64,6 +66,10 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_a_task(tmp_path):
         for file in ("robot.toml", "scene.xml", f"{robot}.xml"):
             assert f"legged_cmorl/robots/assets/{robot}/{file}" in names
         assert f"legged_cmorl/policies/{robot}/checkpoints/latest.pt" in names
+    assert {name.split("/")[0] for name in names} == {"legged_cmorl", "legged_cmorl_apps",
+                                                      "legged_cmorl-0.1.0.dist-info"}
+    for module in ("commands", "deploy_sim", "explorer/cli", "explorer/bench", "explorer/app"):
+        assert f"legged_cmorl_apps/{module}.py" in names
 
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path, env)
@@ -83,3 +89,21 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_a_task(tmp_path):
                                                                        "assets")
     assert out["obs"] == [make("quadruped").obs_dim] and out["reward"] == [2] and out["cost"] == [3]
     assert out["max_episode_steps"] == 1000
+
+    cli = str(venv / "bin" / "legged-cmorl")
+    listed = " ".join(_run([cli, "--help"], work, env).split())
+    assert "explore open the viser preference explorer in a browser" in listed and "play-onnx drive" in listed
+    assert "--allow-origin ORIGIN" in _run([cli, "explore", "--help"], work, env)
+    assert "--preference" in _run([cli, "play-onnx", "--help"], work, env)
+    assert "--seconds SECONDS" in _run([cli, "bench", "explore", "--help"], work, env)
+
+    shutil.rmtree(Path(purelib) / "legged_cmorl_apps")  # the apps missing: their commands say so, the rest works
+    done = subprocess.run([cli, "explore", "--port", "0"], cwd=work, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.splitlines() == [
+        "legged-cmorl explore: error: unavailable: entry point 'explore = legged_cmorl_apps.commands:EXPLORE' "
+        "(group legged_cmorl.commands) does not load: ModuleNotFoundError: No module named 'legged_cmorl_apps'"]
+    assert "unavailable" in _run([cli, "--help"], work, env)
+    assert {t["task"] for t in json.loads(_run([cli, "tasks", "--json"], work, env))["tasks"]} == {"quadruped",
+                                                                                                  "biped"}

@@ -3,7 +3,8 @@
 Each sub-command lives in its own module that defines ``add_arguments(parser)`` and ``main(args) -> int``; this
 package maps names to modules (``tasks``, the one command without a layer of its own, is ``cli.tasks``). Only the
 chosen command's module is imported, so ``legged-cmorl tasks`` does not pay for importing torch and viser. Adding a
-command means adding one line to ``COMMANDS`` (or ``BENCHMARKS``).
+command means adding one line to ``COMMANDS`` (or ``BENCHMARKS``); the apps add theirs through entry points
+(`legged_cmorl.cli.plugins`), so the package never imports them.
 """
 
 from __future__ import annotations
@@ -11,29 +12,34 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Sequence
+from typing import Mapping, Sequence
 
-# name -> (module, one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "tasks": ("legged_cmorl.cli.tasks", "list tasks with their objectives, constraints and thresholds"),
-    "train": ("legged_cmorl.runner.cli", "train a preference-conditioned policy (CoMOGA or a baseline)"),
-    "eval": ("legged_cmorl.evaluate.cli", "evaluate a run on a preference grid: CP front, HV, plots"),
-    "explore": ("apps.explorer.cli", "open the viser preference explorer in a browser"),
-    "export": ("legged_cmorl.export.cli", "export a policy to ONNX + TorchScript + policy.json"),
-    "play-onnx": ("apps.deploy_sim", "drive the MuJoCo robot from an exported policy.onnx (sim-to-sim check)"),
-    "bench": ("legged_cmorl.bench", "benchmarks that print JSON"),
+from legged_cmorl.cli.plugins import BENCHMARK_GROUP, COMMAND_GROUP, Command, Unavailable, discover
+
+COMMANDS: dict[str, Command] = {
+    "tasks": Command("legged_cmorl.cli.tasks", "list tasks with their objectives, constraints and thresholds"),
+    "train": Command("legged_cmorl.runner.cli", "train a preference-conditioned policy (CoMOGA or a baseline)"),
+    "eval": Command("legged_cmorl.evaluate.cli", "evaluate a run on a preference grid: CP front, HV, plots"),
+    "export": Command("legged_cmorl.export.cli", "export a policy to ONNX + TorchScript + policy.json"),
+    "bench": Command("legged_cmorl.bench", "benchmarks that print JSON"),
 }
 
-# bench name -> (module, one-line help); each module defines add_arguments/main like a command.
-BENCHMARKS: dict[str, tuple[str, str]] = {
-    "env": ("legged_cmorl.bench.env", "batched env steps/s against the raw mujoco.rollout limit"),
-    "qp": ("legged_cmorl.bench.qp", "dual QP solve time of the CoMOGA aggregation"),
-    "update": ("legged_cmorl.bench.update", "CoMOGA iteration time split, against stock rsl_rl PPO"),
-    "learnability": ("legged_cmorl.bench.learnability", "stock rsl_rl PPO on velocity tracking alone: does it track?"),
-    "learn": ("legged_cmorl.bench.learn", "train every method on the same budget and compare fronts"),
-    "export": ("legged_cmorl.bench.export", "onnxruntime vs torch inference latency"),
-    "explore": ("legged_cmorl.bench.explore", "explorer live-loop and headless render rates"),
+# Each benchmark module defines add_arguments/main like a command.
+BENCHMARKS: dict[str, Command] = {
+    "env": Command("legged_cmorl.bench.env", "batched env steps/s against the raw mujoco.rollout limit"),
+    "qp": Command("legged_cmorl.bench.qp", "dual QP solve time of the CoMOGA aggregation"),
+    "update": Command("legged_cmorl.bench.update", "CoMOGA iteration time split, against stock rsl_rl PPO"),
+    "learnability": Command("legged_cmorl.bench.learnability",
+                            "stock rsl_rl PPO on velocity tracking alone: does it track?"),
+    "learn": Command("legged_cmorl.bench.learn", "train every method on the same budget and compare fronts"),
+    "export": Command("legged_cmorl.bench.export", "onnxruntime vs torch inference latency"),
 }
+
+
+def _with_plugins(builtin: Mapping[str, Command], group: str) -> dict[str, Command | Unavailable]:
+    """The built-in commands, then the entry-point group's (a plugin cannot replace a built-in name)."""
+    plugins = {name: c for name, c in discover(group).items() if name not in builtin}
+    return {**builtin, **plugins}
 
 
 def _selected(argv: Sequence[str], names: Sequence[str]) -> str | None:
@@ -44,31 +50,40 @@ def _selected(argv: Sequence[str], names: Sequence[str]) -> str | None:
     return None
 
 
-def _add_module_commands(
-    subparsers: argparse._SubParsersAction, table: dict[str, tuple[str, str]], chosen: str | None
-) -> None:
-    for name, (module_name, help_text) in table.items():
-        sub = subparsers.add_parser(name, help=help_text, description=help_text)
-        sub.set_defaults(_module=module_name)
+def _add_commands(subparsers: argparse._SubParsersAction, table: Mapping[str, Command | Unavailable],
+                  chosen: str | None, prog: str) -> tuple[argparse.ArgumentParser, Command] | None:
+    """One sub-parser per command; returns the chosen one's, with its command, to add its arguments to.
+
+    A chosen command whose entry point does not load ends the program here with its one-line reason (exit 2)."""
+    selected = None
+    for name, command in table.items():
+        if isinstance(command, Unavailable):
+            if name == chosen:
+                sys.stderr.write(f"{prog} {name}: error: {command.message}\n")
+                raise SystemExit(2)
+            subparsers.add_parser(name, help=f"(unavailable: `{prog} {name}` says why)")
+            continue
+        sub = subparsers.add_parser(name, help=command.help, description=command.help)
+        sub.set_defaults(_module=command.module)
         if name == chosen:
-            importlib.import_module(module_name).add_arguments(sub)
+            selected = sub, command
+    return selected
 
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="legged-cmorl", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    chosen = _selected(argv, list(COMMANDS))
-    for name, (module_name, help_text) in COMMANDS.items():
-        sub = subparsers.add_parser(name, help=help_text, description=help_text)
-        sub.set_defaults(_module=module_name)
-        if name != chosen:
-            continue
-        if name == "bench":
-            bench_sub = sub.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
-            rest = list(argv)[list(argv).index("bench") + 1 :]
-            _add_module_commands(bench_sub, BENCHMARKS, _selected(rest, list(BENCHMARKS)))
-        else:
-            importlib.import_module(module_name).add_arguments(sub)
+    commands = _with_plugins(COMMANDS, COMMAND_GROUP)
+    chosen = _selected(argv, list(commands))
+    selected = _add_commands(subparsers, commands, chosen, parser.prog)
+    if selected is not None and chosen == "bench":
+        bench_sub = selected[0].add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
+        rest = list(argv)[list(argv).index("bench") + 1 :]
+        benchmarks = _with_plugins(BENCHMARKS, BENCHMARK_GROUP)
+        selected = _add_commands(bench_sub, benchmarks, _selected(rest, list(benchmarks)), f"{parser.prog} bench")
+    if selected is not None:
+        sub, command = selected
+        importlib.import_module(command.module).add_arguments(sub)
     return parser
 
 

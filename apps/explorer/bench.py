@@ -46,12 +46,13 @@ def main(args: argparse.Namespace) -> int:
     import torch
     import viser
 
-    from apps.explorer.recording import StateBuffer
-    from apps.explorer.render import RenderThread, SideCamera
-    from apps.explorer.scene import SceneStream
-    from apps.explorer.sim import LiveSim
-    from apps.explorer.untrained import write_untrained_run
     from legged_cmorl.policy import load_policy, shipped_policy_dir
+
+    from .recording import StateBuffer
+    from .render import RenderThread, SideCamera
+    from .scene import SceneStream
+    from .sim import LiveSim
+    from .untrained import write_untrained_run
 
     torch.set_num_threads(1)  # what the explorer does: a batch of 1-3 observations gains nothing from more
     source = args.run
