@@ -13,7 +13,7 @@ from legged_cmorl.runner.config import PpoLagConfig
 from legged_cmorl.runner.ppo_lag import ppo_lag_config
 from legged_cmorl.bench.learn import (default_iterations, expected_changes, markdown_table, method_settings,
                                      reusable_run, summarise)
-from legged_cmorl.commands.tasks import describe
+from legged_cmorl.cli.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
 from legged_cmorl.runner.config import ConfigError, TrainConfig, changed_settings
