@@ -1,4 +1,5 @@
-"""CoMOGA's step against an independent solve of the primal QP with an explicit SPD H, and COMOGA.md's properties.
+"""CoMOGA's step against an independent solve of the primal QP with an explicit SPD H, and the step's properties
+(docs/algorithm.md).
 
 The reference never sees the dual, the Gram matrix or the row normalisation: it hands the primal problem of Eq. 5/6
 (x in R^D, explicit H) to scipy's SLSQP and applies the trust-region scaling itself.
@@ -168,7 +169,7 @@ def test_batched_fvp_gets_one_block_per_cg_iteration():
 
 
 # --------------------------------------------------------------------------------------------------------------------
-# COMOGA.md's four properties
+# the step's four properties (docs/algorithm.md)
 # --------------------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("seed", range(8))
 def test_conflict_averse_before_and_after_scaling(seed):

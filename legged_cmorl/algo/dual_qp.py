@@ -7,7 +7,7 @@ Everything here is small dense numpy (K = N + M rows), a pure function of
 the cost margins, the preference and eps. That is what data-parallel ranks all-reduce before solving, so every rank
 computes the same step. The plan returned is a coefficient vector `a` with step = sum_j a_j H^-1 r_j.
 
-Formulation (COMOGA.md, Eq. 5/6), primal in dtheta = x:
+Formulation (docs/algorithm.md, the QP and its dual), primal in dtheta = x:
 
     min 1/2 x^T H x   s.t.  g_i^T x >= w_i e_i  (normal mode only),   b_k^T x <= -m_k  (m_k = J_Ck - d_k),
 

@@ -19,12 +19,13 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {"elu": nn.ELU, "tanh": nn.Tanh, "relu
 
 @dataclass
 class NetworkConfig:
-    """Sizes for a 2-core CPU by default: [128, 128] ELU is what walked in minutes in TASKS.md."""
+    """The `network` config section: actor and critic sizes (sized for a 2-core CPU by default)."""
 
     actor_hidden: list[int] = field(default_factory=lambda: [128, 128])
     critic_hidden: list[int] = field(default_factory=lambda: [128, 128])
     activation: str = "elu"
-    init_std: float = 0.5  # 1.0 (rsl_rl's default) made PPO and CoMOGA stand; 0.5 walked (docs/training.md)
+    # rsl_rl's default is 1.0; on these tasks the wider start explores into standing still, so half of it
+    init_std: float = 0.5
     # "separate": V_R and V_C on two trunks; "shared": one trunk with N + M heads, which halves the critic fit
     critic_trunk: str = "separate"
 

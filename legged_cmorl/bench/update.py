@@ -9,7 +9,7 @@ adapter (`legged_cmorl.envs.rsl_rl_env.RslRlVecEnv`, scalarised reward); its col
 ones the runner itself measures. The rollout's cost depends on how the robots move (contacts, falls and resets), so
 the two policies must start from the same action noise: PPO with rsl_rl's default std 1.0 collected about 9 % faster
 than CoMOGA at 0.5 on the same env, and the ratio then compared exploration settings as much as algorithms. Targets
-(docs/training.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
+(docs/results.md): CoMOGA iteration <= 1.5x PPO's, QP < 2 % of it.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 `Trainer` owns everything that changes during training (networks, optimisers, RNG streams, the env's state and the
 current observation), so `state_dict()` / `load_state_dict()` make resume exact: an interrupted and resumed run
-produces bit-identical parameters to an uninterrupted one when the env offers `state_dict()` (see docs/training.md).
+produces bit-identical parameters to an uninterrupted one when the env offers `state_dict()` (docs/training.md,
+"Resume").
 """
 
 from __future__ import annotations
@@ -212,7 +213,7 @@ class Trainer:
             self.obs = np.asarray(state["obs"], dtype=np.float32)
             self.episode_length = np.asarray(state["episode_length"]).copy()
             self.episode_objectives = np.asarray(state["episode_objectives"]).copy()
-        # else: the env was freshly reset by the caller (seeded from seed + iteration, docs/training.md)
+        # else: the env was freshly reset by the caller (seeded from seed + iteration)
         return exact
 
     def checkpoint_payload(self, run_id: str) -> dict[str, Any]:
