@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from legged_cmorl.envs.terms import joint_power
 from legged_cmorl.robots.spec import RobotSpec
 
 _STAGE_NONE = mujoco.mjtStage.mjSTAGE_NONE.value
@@ -65,7 +66,7 @@ def build_task_model(robot: RobotSpec) -> tuple[mujoco.MjModel, int, int]:
 class StepResult:
     """What one control step measured, per env (arrays with batch axis B)."""
 
-    power: np.ndarray  # [B] W, sum_j |tau_j qdot_j| averaged over the substeps
+    power: np.ndarray  # [B] W, `terms.joint_power`: sum_j |tau_j qdot_j| averaged over the substeps
     foot_contacts: np.ndarray  # bool [B, F], during the last substep
     termination_contact: np.ndarray  # bool [B], a termination body touched the floor in any substep
     unstable: np.ndarray  # bool [B], NaN / MuJoCo warning / absurd velocity: the state must be reset
@@ -111,7 +112,7 @@ class BatchPhysics:
         joint_vel = np.empty((self.num_envs, self.substeps, qvel_before.shape[1]))
         joint_vel[:, 0] = qvel_before
         joint_vel[:, 1:] = self._out["qvel"][:, :-1, self._dof]
-        power = np.sum(np.abs(self._out["actuator_force"][:, :, self._act] * joint_vel), axis=2).mean(axis=1)
+        power = joint_power(self._out["actuator_force"][:, :, self._act], joint_vel)
         sens = self._out["sensordata"]
         foot = sens[:, -1, self._foot] > 0
         term = np.any(sens[:, :, self._term] > 0, axis=(1, 2))

@@ -1,4 +1,4 @@
-"""Task terms as pure numpy functions of batched state: objectives, costs, observations, gait reference.
+"""Task terms as pure numpy functions of batched state: objectives, costs, observations, gait reference, power.
 
 Every function takes arrays with a leading batch axis B and returns arrays with that axis, with no MuJoCo objects
 and no Python loop over envs, so the same code serves the CPU batch today and a GPU backend later, and each term can
@@ -100,7 +100,8 @@ def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np
 def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray:
     """Mechanical power sum_j |tau_j * qdot_j| in W, averaged over the substeps of a control step.
 
-    actuator_force, joint_vel: [B, S, J] (S substeps) or [B, J], force and velocity of the same instant.
+    actuator_force, joint_vel: [B, S, J] (S substeps) or [B, J], force and velocity of the same instant (the
+    physics pairs each substep's actuator force with the joint velocity it was computed from).
     """
     power = np.sum(np.abs(actuator_force * joint_vel), axis=-1)
     return power.mean(axis=1) if power.ndim == 2 else power
