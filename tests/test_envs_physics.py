@@ -232,7 +232,7 @@ def test_commands_sampled_in_ranges_with_standing_share():
     env = make("quadruped", num_envs=400, seed=0, randomize=False)
     env.reset()
     cmd = env.commands
-    rng_ = env.robot.commands
+    rng_ = env.task_spec.commands
     moving = ~env.standing
     assert np.all((cmd[:, 0] >= rng_.lin_vel_x[0]) & (cmd[:, 0] <= rng_.lin_vel_x[1]))
     assert np.all(np.abs(cmd[:, 2]) <= rng_.yaw_rate[1] + 1e-6)

@@ -7,7 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from legged_cmorl.envs import terms
-from legged_cmorl.envs.config import TaskConfig, list_tasks, resolve_config
+from legged_cmorl.envs.config import TaskConfig
+from legged_cmorl.envs.tasks import list_tasks, resolve_config
 
 
 def _wxyz(rot: Rotation) -> np.ndarray:

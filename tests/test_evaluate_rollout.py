@@ -6,7 +6,6 @@ rollout produces can be checked exactly; the real quadruped is exercised in test
 
 from __future__ import annotations
 
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,8 +26,7 @@ class AnalyticEnv:
     def __init__(self, num_envs: int, seed: int = 0, **overrides) -> None:
         assert overrides.get("resample_commands") is False  # evaluation must freeze commands
         self.num_envs, self.overrides = num_envs, dict(overrides)
-        self.robot = SimpleNamespace(commands=SimpleNamespace(lin_vel_x=(-1.0, 1.0), lin_vel_y=(0.0, 0.0),
-                                                              yaw_rate=(0.0, 0.0)))
+        self.command_ranges = np.array([[-1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
         self.commands = np.zeros((num_envs, 3), np.float32)
         self.t = np.zeros(num_envs, int)
 

@@ -109,7 +109,7 @@ def test_policy_json_matches_robot_spec_and_env(exported, env):
     assert doc["gait"]["period_s"] == robot.gait.period_s
     assert doc["gait"]["phase_offsets"] == list(robot.gait.phase_offsets)
     for key in ("lin_vel_x", "lin_vel_y", "yaw_rate"):
-        assert doc["commands"][key] == list(getattr(robot.commands, key))
+        assert doc["commands"][key] == list(getattr(env.task_spec.commands, key))
     layout = [(t["name"], t["start"], t["stop"], tuple(t["scale"])) for t in doc["observation"]["terms"]]
     assert layout == [(t.name, t.start, t.stop, t.scale) for t in env.obs_layout]
     assert all(t["definition"] for t in doc["observation"]["terms"])

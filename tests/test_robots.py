@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from legged_cmorl.robots import (
-    CONSTRAINTS,
     HOME_KEY,
     ROBOTS_DIR,
     RobotSpec,
@@ -58,7 +57,6 @@ def test_spec_agrees_with_compiled_model(name, specs, models):
     assert m.opt.timestep == spec.physics_dt
     assert int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     assert round(spec.control_dt / spec.physics_dt) == 4  # 50 Hz policy, 4 substeps
-    assert set(spec.thresholds) == set(CONSTRAINTS)
     assert spec.fall_height < spec.min_height < spec.nominal_height
     assert len(spec.gait.phase_offsets) == len(spec.foot_geoms)
 
@@ -202,7 +200,9 @@ TOML_CASES = {
     "unknown key": (_sub(r"^kp = ", 'colour = "red"\nkp = '), "colour", "one of"),
     "unknown key in table": (_sub(r"^duty = ", "swing = 1\nduty = "), "gait.swing", "one of"),
     "missing key": (_sub(r"^kp = 40\.0\n", ""), "kp", "missing"),
-    "missing table": (_sub(r"^\[commands\].*\Z", "", re.M | re.S), "commands", "missing"),
+    "missing table": (_sub(r"^\[gait\].*\Z", "", re.M | re.S), "gait", "missing"),
+    "task facts are not robot facts": (_sub(r"^\[gait\]", "[thresholds]\nheight = 0.025\n\n[gait]"), "thresholds",
+                                       "one of"),
     "wrong type": (_sub(r"^kp = 40\.0", 'kp = "forty"'), "kp", "a finite number"),
     "wrong list type": (_sub(r"^foot_geoms = .*$", 'foot_geoms = "FL_foot"'), "foot_geoms", "list of strings"),
     "bool is not a number": (_sub(r"^action_scale = .*$", "action_scale = true"), "action_scale", "number"),
@@ -231,16 +231,11 @@ TOML_CASES = {
     "gait offset out of [0, 1)": (_sub(r"^phase_offsets = .*$", "phase_offsets = [0.0, 0.5, 1.5, 0.0]"),
                                   "gait.phase_offsets[2]", "[0, 1)"),
     "gait duty": (_sub(r"^duty = .*$", "duty = 1.0"), "gait.duty", "(0, 1)"),
-    "threshold missing": (_sub(r"^height = 0\.025\n", ""), "thresholds.height", "missing"),
-    "threshold unknown": (_sub(r"^balance = ", "energy = 0.1\nbalance = "), "thresholds.energy", "foot_contact"),
     "control_dt not a multiple": (_sub(r"^control_dt = .*$", "control_dt = 0.0125"), "control_dt", "0.005"),
     "physics_dt differs": (_sub(r"^physics_dt = .*$", "physics_dt = 0.002"), "physics_dt", "0.005"),
     "min_height above nominal": (_sub(r"^min_height = .*$", "min_height = 0.3"), "min_height", "below nominal"),
     "fall_height above min": (_sub(r"^fall_height = .*$", "fall_height = 0.25"), "fall_height", "min_height"),
     "tilt": (_sub(r"^max_tilt_deg = .*$", "max_tilt_deg = 120.0"), "max_tilt_deg", "(0, 90)"),
-    "command range reversed": (_sub(r"^lin_vel_x = .*$", "lin_vel_x = [1.5, -0.5]"), "commands.lin_vel_x",
-                               "low <= high"),
-    "stand fraction": (_sub(r"^stand_fraction = .*$", "stand_fraction = 2.0"), "commands.stand_fraction", "[0, 1]"),
     "scene missing": (_sub(r'^scene = "scene.xml"', 'scene = "nope.xml"'), "scene", "MJCF file"),
     "not TOML": (_sub(r"^kp = 40\.0", "kp = = 40"), "robot.toml", "TOML"),
 }

@@ -16,7 +16,7 @@ from legged_cmorl.commands.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
 from legged_cmorl.runner.config import ConfigError, TrainConfig, changed_settings
-from legged_cmorl.runner.task_defaults import TASK_TRAINING_DEFAULTS, task_default_items
+from legged_cmorl.runner.task_defaults import task_default_items, task_defaults
 
 
 def _train_args(*argv: str) -> argparse.Namespace:
@@ -27,8 +27,9 @@ def _train_args(*argv: str) -> argparse.Namespace:
 
 def test_every_default_names_a_task_and_a_setting_some_method_has() -> None:
     # a misspelt key would otherwise be skipped silently (an item a method lacks does not apply to it)
-    for task, values in TASK_TRAINING_DEFAULTS.items():
-        assert task in TASKS, task
+    for task, spec in TASKS.items():
+        values = spec.training
+        assert task_defaults(task) == values
         taken = {item.split("=", 1)[0].rsplit(".", 1)[-1] for config in (TrainConfig(), PpoLagConfig())
                  for item in task_default_items(config, task)}
         assert taken == {key.rsplit(".", 1)[-1] for key in values}, f"{task}: a setting of no method"
@@ -91,6 +92,6 @@ def test_bench_learn_table_names_the_task_defaults() -> None:
     doc = {"task": "biped", "iterations": 500, "num_envs": 512, "steps_per_env": 24, "budget_env_steps": 6144000,
            "env_steps_per_run": 6144000, "seeds": [0], "algos": ["ls"], "eval": {"grid": 11, "episodes": 4,
            "horizon_s": 10.0}, "methods": {"ls": {**summarise([]), "runs": []}}, "settings": {"ls": []},
-           "task_defaults": TASK_TRAINING_DEFAULTS["biped"]}
+           "task_defaults": task_defaults("biped")}
     assert ("Settings: every method at its defaults and the biped's own (iterations=500, warmup_iterations=300, "
             "cost_margin=0.2).") in markdown_table(doc)

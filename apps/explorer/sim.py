@@ -59,10 +59,9 @@ class LiveSim:
         self.objective_names, self.constraint_names = tuple(env.objective_names), tuple(env.constraint_names)
         self.thresholds = np.asarray(env.constraint_thresholds, dtype=np.float64)
         self.control_dt = float(env.control_dt)
-        ranges = env.robot.commands
-        self.command_ranges = {"vx": tuple(ranges.lin_vel_x), "vy": tuple(ranges.lin_vel_y),
-                               "yaw": tuple(ranges.yaw_rate)}
-        self.has_lateral = ranges.lin_vel_y[0] != ranges.lin_vel_y[1]
+        vx, vy, yaw = (tuple(float(v) for v in r) for r in env.command_ranges)
+        self.command_ranges = {"vx": vx, "vy": vy, "yaw": yaw}
+        self.has_lateral = vy[0] != vy[1]
         self.lock = threading.RLock()
         # Lane k starts at preference corner/centre spread so side-by-side shows a trade-off out of the box.
         spread = [simplex.uniform(self.num_objectives)] + [np.eye(self.num_objectives)[i % self.num_objectives]

@@ -1,7 +1,7 @@
 """`legged-cmorl tasks`: list the tasks with their robot, objectives, constraints, per-step thresholds and the
 training settings that differ from the defaults for them (`runner.task_defaults`).
 
-Reads the task configs and robot specs only (no physics is compiled), so it answers instantly.
+Reads the task declarations and robot specs only (no physics is compiled), so it answers instantly.
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from legged_cmorl.envs.config import TASKS
-from legged_cmorl.envs.terms import CONSTRAINT_NAMES, OBJECTIVE_BOUNDS, OBJECTIVES
+from legged_cmorl.envs.tasks import TASKS
+from legged_cmorl.envs.terms import OBJECTIVE_BOUNDS, OBJECTIVES
 from legged_cmorl.runner.task_defaults import task_defaults
 
 
@@ -21,9 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def describe(task: str) -> dict:
     from legged_cmorl.robots import load_robot
 
-    cfg = TASKS[task]
+    spec = TASKS[task]
+    cfg = spec.config
     robot = load_robot(cfg.robot)
-    cmd = robot.commands
+    cmd = spec.commands
     return {
         "task": task,
         "robot": robot.name,
@@ -34,7 +35,7 @@ def describe(task: str) -> dict:
         "episode_length_s": cfg.episode_length_s,
         "objectives": [{"name": n, "per_step_bounds": list(OBJECTIVE_BOUNDS[n])} for n in cfg.objectives],
         "optional_objectives": sorted(set(OBJECTIVES) - set(cfg.objectives)),
-        "constraints": [{"name": n, "threshold": robot.thresholds[n]} for n in CONSTRAINT_NAMES],
+        "constraints": [{"name": n, "threshold": spec.constraints[n]} for n in spec.constraint_names],
         "limits": {"max_tilt_deg": robot.max_tilt_deg, "min_height": robot.min_height,
                    "fall_height": robot.fall_height},
         "gait": {"kind": robot.gait.kind, "period_s": robot.gait.period_s, "duty": robot.gait.duty},

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from legged_cmorl.envs.config import TASKS, TaskConfig, list_tasks, resolve_config
+from legged_cmorl.envs.config import TaskConfig
 from legged_cmorl.envs.env import LocomotionEnv
 from legged_cmorl.envs.observation import ObsTerm
 from legged_cmorl.envs.registration import register_gymnasium
+from legged_cmorl.envs.tasks import TASKS, CommandRanges, TaskSpec, list_tasks, resolve_config, task_spec
 
-__all__ = ["make", "list_tasks", "LocomotionEnv", "ObsTerm", "TaskConfig", "TASKS"]
+__all__ = ["make", "list_tasks", "task_spec", "LocomotionEnv", "ObsTerm", "TaskConfig", "TaskSpec", "CommandRanges",
+           "TASKS"]
 
 
 def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides: Any) -> LocomotionEnv:
@@ -26,7 +28,7 @@ def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides:
 
     config = resolve_config(task, overrides)
     robot = load_robot(config.robot)
-    return LocomotionEnv(task, robot, config, num_envs=num_envs, seed=seed)
+    return LocomotionEnv(task_spec(task), robot, config, num_envs=num_envs, seed=seed)
 
 
 register_gymnasium()

@@ -1,9 +1,9 @@
-"""Task configuration: a robot name plus a plain dataclass of task settings, and override validation.
+"""Task settings: the `TaskConfig` dataclass (every field an override key) and override validation.
 
-`make(task, num_envs, **overrides)` copies the task's `TaskConfig` with the overrides applied. Every field is an
-override key; values are checked against the field's type so that a typo or a wrong type fails at `make` with the
-bad key named, never halfway through training. `TaskConfig.to_dict()` is JSON-serialisable and round-trips through
-`make(task, **config_dict)`, which is how a run folder reproduces its env.
+Each task declares its defaults as a `TaskConfig` (`envs.tasks`); `make(task, num_envs, **overrides)` copies them
+with the overrides applied. Values are checked against the field's type so that a typo or a wrong type fails at
+`make` with the bad key named, never halfway through training. `TaskConfig.to_dict()` is JSON-serialisable and
+round-trips through `make(task, **config_dict)`, which is how a run folder reproduces its env.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ class TaskConfig:
     power_scale_w: float = 100.0
     smoothness_scale: float = 0.1  # smoothness = exp(-mean (a - a_prev)^2 / smoothness_scale)
 
-    # Commands (ranges come from the robot spec unless overridden here).
+    # Commands (None: the task's own ranges, `envs.tasks.CommandRanges`).
     resample_commands: bool = True  # False freezes commands (evaluation, explorer): set them with set_commands
     lin_vel_x: tuple[float, float] | None = None
     lin_vel_y: tuple[float, float] | None = None
@@ -70,22 +70,6 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_jsonable(v) for v in value]
     return value
-
-
-TASKS: dict[str, TaskConfig] = {
-    "quadruped": TaskConfig(robot="quadruped", power_scale_w=100.0),
-    "biped": TaskConfig(robot="biped", power_scale_w=200.0),
-}
-
-
-def list_tasks() -> list[str]:
-    return list(TASKS)
-
-
-def task_config(task: str) -> TaskConfig:
-    if task not in TASKS:
-        raise ValueError(f"task: unknown task {task!r}; known tasks: {', '.join(TASKS)}")
-    return TASKS[task]
 
 
 _PAIR_FIELDS = {"lin_vel_x", "lin_vel_y", "yaw_rate", "friction_range", "link_mass_scale", "base_mass_add_kg"}
@@ -156,9 +140,8 @@ def _coerce(key: str, value: Any) -> Any:
     raise AssertionError(f"no validator for config field {key}")  # a new field was added without one
 
 
-def resolve_config(task: str, overrides: dict[str, Any]) -> TaskConfig:
-    """The task's config with `overrides` applied; ValueError naming an unknown key or a bad value."""
-    base = task_config(task)
+def apply_overrides(base: TaskConfig, overrides: dict[str, Any], task: str) -> TaskConfig:
+    """`base` with `overrides` applied; ValueError naming an unknown key (and the valid ones) or a bad value."""
     valid = [f.name for f in fields(TaskConfig)]
     changes = {}
     for key, value in overrides.items():
@@ -166,3 +149,12 @@ def resolve_config(task: str, overrides: dict[str, Any]) -> TaskConfig:
             raise ValueError(f"unknown override {key!r} for task {task!r}; valid keys: {', '.join(valid)}")
         changes[key] = _coerce(key, value)
     return dataclasses.replace(base, **changes)
+
+
+def check_config(config: TaskConfig, where: str) -> None:
+    """ValueError naming the first field of `config` that no override could have set (type or range)."""
+    for f in fields(config):
+        try:
+            _coerce(f.name, getattr(config, f.name))
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None

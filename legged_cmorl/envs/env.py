@@ -1,7 +1,8 @@
-"""`LocomotionEnv`: B batched legged-robot envs on flat ground, with N objectives and M = 3 constraint costs.
+"""`LocomotionEnv`: B batched legged-robot envs on flat ground, with a task's N objectives and M constraint costs.
 
-The env is a thin coordinator: `BatchPhysics` steps MuJoCo for all envs in one C call, `terms` computes objectives,
-costs and references as numpy functions of batched state, `ObservationBuilder` makes the observation. Nothing in
+The env is a thin coordinator: `BatchPhysics` steps MuJoCo for all envs in one C call, the task's declared terms
+(`envs.tasks`, registered in `terms`) compute objectives, costs and references as numpy functions of batched
+state, in the declared order, and `ObservationBuilder` makes the observation. Nothing in
 `step` loops over envs in Python. All randomness comes from one numpy Generator seeded at construction (or by
 `reset(seed=...)`), consumed in the same order on every run, and the physics batch is bit-identical at any thread
 count, so a seed fixes every episode. `state_dict()` / `load_state_dict()` carry everything that decides the
@@ -18,6 +19,7 @@ from legged_cmorl.envs import terms
 from legged_cmorl.envs.config import TaskConfig
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
 from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
+from legged_cmorl.envs.tasks import TaskSpec
 from legged_cmorl.robots.spec import RobotSpec
 
 
@@ -38,10 +40,11 @@ def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
 class LocomotionEnv:
     """See docs/contracts.md ("Batched env") and docs/tasks.md for the definitions of every term."""
 
-    def __init__(self, task: str, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0):
+    def __init__(self, spec: TaskSpec, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
-        self.task = task
+        self.task_spec = spec
+        self.task = spec.name
         self.robot = robot
         self.config = config
         self.num_envs = int(num_envs)
@@ -68,13 +71,15 @@ class LocomotionEnv:
         self.obs_dim = self._obs.dim
 
         self.objective_names: tuple[str, ...] = tuple(config.objectives)
-        self._objective_fns = [terms.OBJECTIVES[n] for n in self.objective_names]
+        self._objective_terms = [terms.OBJECTIVES[n] for n in self.objective_names]
         self.num_objectives = len(self.objective_names)
-        self.constraint_names: tuple[str, ...] = terms.CONSTRAINT_NAMES
+        self.constraint_names: tuple[str, ...] = spec.constraint_names
+        self._constraint_terms = [terms.CONSTRAINTS[n] for n in self.constraint_names]
         self.num_constraints = len(self.constraint_names)
-        self.constraint_thresholds = np.array([robot.thresholds[n] for n in self.constraint_names], dtype=np.float32)
-        self.objective_bounds = np.array([terms.OBJECTIVE_BOUNDS[n] for n in self.objective_names],
+        self.constraint_thresholds = np.array([spec.constraints[n] for n in self.constraint_names], dtype=np.float32)
+        self.objective_bounds = np.array([t.bounds for t in self._objective_terms],
                                          dtype=np.float32)  # [N, 2] per-step (min, max)
+        self.cost_bounds = np.array([t.bounds for t in self._constraint_terms], dtype=np.float32)  # [M, 2]
 
         # Initial state template: the "home" keyframe if there is one, else qpos0 with the default pose.
         qpos0 = m.key("home").qpos.copy() if self.physics.home_key >= 0 else m.qpos0.copy()
@@ -89,12 +94,10 @@ class LocomotionEnv:
         self._nominal_inertia = m.body_inertia[self._robot_bodies].copy()
         self._friction0 = m.geom_friction[self._foot_geoms, 0].copy()
 
-        cmd = robot.commands
-        self._cmd_ranges = np.array([config.lin_vel_x or cmd.lin_vel_x, config.lin_vel_y or cmd.lin_vel_y,
-                                     config.yaw_rate or cmd.yaw_rate], dtype=np.float64)
-        self._stand_fraction = cmd.stand_fraction if config.stand_fraction is None else config.stand_fraction
-        resample_s = cmd.resample_s if config.resample_s is None else config.resample_s
-        self._resample_steps = max(1, int(round(resample_s / self.control_dt)))
+        cmd = spec.commands.overridden_by(config)
+        self._cmd_ranges = np.array([cmd.lin_vel_x, cmd.lin_vel_y, cmd.yaw_rate], dtype=np.float64)
+        self._stand_fraction = cmd.stand_fraction
+        self._resample_steps = max(1, int(round(cmd.resample_s / self.control_dt)))
         self._push_steps = int(round(config.push_interval_s / self.control_dt)) if config.push_interval_s > 0 else 0
         self._cos_fall = np.cos(np.radians(config.fall_tilt_deg))
 
@@ -129,7 +132,7 @@ class LocomotionEnv:
 
     @property
     def command_ranges(self) -> np.ndarray:
-        """(low, high) of vx, vy and yaw rate that commands are sampled from, [3, 2]: the config's, else the robot's."""
+        """(low, high) of vx, vy and yaw rate that commands are sampled from, [3, 2]: the config's, else the task's."""
         return self._cmd_ranges.copy()
 
     @property
@@ -139,7 +142,7 @@ class LocomotionEnv:
 
     @property
     def stand_fraction(self) -> float:
-        """Share of sampled commands that are stand commands (0, 0, 0): the robot's, unless the config overrides it."""
+        """Share of sampled commands that are stand commands (0, 0, 0): the task's, unless the config overrides it."""
         return float(self._stand_fraction)
 
     @property
@@ -274,28 +277,24 @@ class LocomotionEnv:
         self.episode_step += 1
 
         qpos, qvel = phys.qpos, phys.qvel
-        quat = qpos[:, 3:7]
-        ang_vel_b = terms.base_ang_vel(qvel)
-        lin_vel_b = terms.base_lin_vel(qpos, qvel)
-        phase = self.gait_phase
-        reference = terms.stance_reference(phase, self._phase_offsets, self.robot.gait.duty, self.standing)
-
-        ctx = terms.StepContext(lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, commands=self._commands, power=res.power,
-                                action=a, last_action=self._last_action, config=self.config)
+        ctx = terms.StepContext(
+            qpos=qpos, qvel=qvel, lin_vel_b=terms.base_lin_vel(qpos, qvel), ang_vel_b=terms.base_ang_vel(qvel),
+            commands=self._commands, power=res.power, action=a, last_action=self._last_action,
+            foot_contacts=res.foot_contacts, stance_reference=self.stance_reference, config=self.config,
+            robot=self.robot)
         objectives = np.empty((self.num_envs, self.num_objectives), dtype=np.float32)
-        for i, fn in enumerate(self._objective_fns):
-            objectives[:, i] = fn(ctx)
+        for i, term in enumerate(self._objective_terms):
+            objectives[:, i] = term.fn(ctx)
         costs = np.empty((self.num_envs, self.num_constraints), dtype=np.float32)
-        costs[:, 0] = terms.foot_contact_cost(res.foot_contacts, reference)
-        costs[:, 1] = terms.balance_cost(quat, self.robot.max_tilt_deg)
-        costs[:, 2] = terms.height_cost(qpos[:, 2], self.robot.min_height)
+        for k, term in enumerate(self._constraint_terms):
+            costs[:, k] = term.fn(ctx)
 
-        up_z = -terms.projected_gravity(quat)[:, 2]
+        up_z = -terms.projected_gravity(qpos[:, 3:7])[:, 2]
         fell = res.termination_contact | (up_z < self._cos_fall) | (qpos[:, 2] < self.robot.fall_height)
         unstable = res.unstable
-        if unstable.any():  # a blown-up state measures nothing: worst objectives, every cost on
+        if unstable.any():  # a blown-up state measures nothing: the worst bound of every objective and cost
             objectives[unstable] = self.objective_bounds[:, 0]
-            costs[unstable] = 1.0
+            costs[unstable] = self.cost_bounds[:, 1]
         terminated = fell | invalid | unstable
         truncated = (self.episode_step >= self.max_episode_steps) & ~terminated
 

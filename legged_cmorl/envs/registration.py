@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import tomllib
 
-from legged_cmorl.envs.config import TASKS
+from legged_cmorl.envs.tasks import TASKS
 
 
 def gym_id(task: str) -> str:
@@ -25,7 +25,7 @@ def episode_steps(task: str) -> int | None:
     """
     from legged_cmorl.robots import robots_dir
 
-    config = TASKS[task]
+    config = TASKS[task].config
     try:
         control_dt = float(tomllib.loads((robots_dir() / config.robot / "robot.toml").read_text())["control_dt"])
     except (OSError, ValueError, KeyError, TypeError):

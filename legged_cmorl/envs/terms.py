@@ -8,9 +8,14 @@ the world-frame linear velocity and qvel[3:6] the body-frame angular velocity.
 
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: the config module validates objective names against this one
+    from legged_cmorl.envs.config import TaskConfig
+    from legged_cmorl.robots.spec import RobotSpec
 
 # ---------------------------------------------------------------------------------------------------------------
 # Frames
@@ -148,33 +153,55 @@ def height_cost(base_z: np.ndarray, min_height: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Registries: the task config picks terms by name; the algorithm only ever sees the resulting arrays.
+# Registries: a task declares its objectives and constraints by name (`envs.tasks`); the env evaluates the named
+# terms in the declared order, and the algorithm only ever sees the resulting [B, N] and [B, M] arrays.
 
 
+@dataclass(frozen=True, slots=True)
 class StepContext:
-    """What the objective functions may read after a control step (plain attributes, arrays with batch axis B)."""
+    """What a registered term may read after a control step: the state at its end, arrays with batch axis B."""
 
-    __slots__ = ("lin_vel_b", "ang_vel_b", "commands", "power", "action", "last_action", "config")
+    qpos: np.ndarray  # [B, nq]
+    qvel: np.ndarray  # [B, nv]
+    lin_vel_b: np.ndarray  # [B, 3] base linear velocity in the base frame
+    ang_vel_b: np.ndarray  # [B, 3] base angular velocity in the base frame
+    commands: np.ndarray  # [B, 3] (vx, vy, yaw_rate)
+    power: np.ndarray  # [B] W, `joint_power` over the step's substeps
+    action: np.ndarray  # [B, J] this step's action, clipped
+    last_action: np.ndarray  # [B, J] the previous step's
+    foot_contacts: np.ndarray  # bool [B, F] during the last substep
+    stance_reference: np.ndarray  # bool [B, F] the gait reference
+    config: TaskConfig  # the resolved task settings (objective scales, ...)
+    robot: RobotSpec  # the robot's own limits (min_height, max_tilt_deg, ...)
 
-    def __init__(self, **kwargs):
-        for key, value in kwargs.items():
-            setattr(self, key, value)
+
+@dataclass(frozen=True)
+class Term:
+    """A registered objective or constraint cost: its function of the step and its per-step (low, high) bounds.
+
+    The bounds are a property of the function (every term is bounded per step by construction); evaluation
+    normalises fronts with the objectives' bounds, and a physics blow-up scores the objectives' lows and the
+    costs' highs.
+    """
+
+    fn: Callable[[StepContext], np.ndarray]
+    bounds: tuple[float, float]
 
 
-ObjectiveFn = Callable[[StepContext], np.ndarray]
-
-OBJECTIVES: dict[str, ObjectiveFn] = {
-    "velocity_tracking": lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2),
-    "energy_efficiency": lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b,
-                                                     c.commands, c.config.tracking_sigma2),
-    "smoothness": lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale),
+OBJECTIVES: dict[str, Term] = {
+    "velocity_tracking": Term(
+        lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2), (0.0, 1.5)),
+    "energy_efficiency": Term(
+        lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b, c.commands,
+                                    c.config.tracking_sigma2), (0.0, 1.0)),
+    "smoothness": Term(lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale), (0.0, 1.0)),
 }
 
-# Per-step bounds of each objective, for normalising fronts and hypervolume references.
-OBJECTIVE_BOUNDS: dict[str, tuple[float, float]] = {
-    "velocity_tracking": (0.0, 1.5),
-    "energy_efficiency": (0.0, 1.0),
-    "smoothness": (0.0, 1.0),
+CONSTRAINTS: dict[str, Term] = {
+    "foot_contact": Term(lambda c: foot_contact_cost(c.foot_contacts, c.stance_reference), (0.0, 1.0)),
+    "balance": Term(lambda c: balance_cost(c.qpos[:, 3:7], c.robot.max_tilt_deg), (0.0, 1.0)),
+    "height": Term(lambda c: height_cost(c.qpos[:, 2], c.robot.min_height), (0.0, 1.0)),
 }
 
-CONSTRAINT_NAMES: tuple[str, ...] = ("foot_contact", "balance", "height")
+# Per-step bounds of each objective by name: the table evaluation normalises fronts and hypervolume with.
+OBJECTIVE_BOUNDS: dict[str, tuple[float, float]] = {name: term.bounds for name, term in OBJECTIVES.items()}

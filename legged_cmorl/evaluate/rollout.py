@@ -84,14 +84,11 @@ class GridRollout:
 
 
 def evaluation_commands(env: Any, episodes: int, seed: int) -> np.ndarray:
-    """E commands drawn uniformly from the robot's command ranges with their own seeded stream, so every
-    preference (and every run of the same task and seed) walks the same commands."""
-    robot_ranges, config = env.robot.commands, getattr(env, "config", None)
-    ranges = [getattr(config, key, None) or getattr(robot_ranges, key) for key in ("lin_vel_x", "lin_vel_y",
-                                                                                   "yaw_rate")]
+    """E commands drawn uniformly from the env's command ranges (`env.command_ranges`) with their own seeded
+    stream, so every preference (and every run of the same task and seed) walks the same commands."""
+    ranges = np.asarray(env.command_ranges, dtype=np.float64)
     rng = np.random.default_rng([seed, 0xC0FFEE])
-    low = np.array([r[0] for r in ranges], dtype=np.float64)
-    high = np.array([r[1] for r in ranges], dtype=np.float64)
+    low, high = ranges[:, 0], ranges[:, 1]
     return (low + (high - low) * rng.uniform(size=(episodes, 3))).astype(np.float32)
 
 

@@ -83,9 +83,7 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
         raise PolicyJsonError(f"env.overrides: expected the resolved task config with 'action_clip', got keys "
                               f"{sorted(overrides)}")
 
-    def command_range(name: str) -> list[float]:  # a task override wins over the robot's default range
-        value = overrides.get(name)
-        return _floats(getattr(robot.commands, name) if value is None else value)
+    lin_vel_x, lin_vel_y, yaw_rate = (_floats(r) for r in env.command_ranges)  # an override, else the task's
 
     doc = {
         "format": POLICY_FORMAT,
@@ -135,9 +133,9 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
         "commands": {
             "order": ["lin_vel_x", "lin_vel_y", "yaw_rate"],
             "frame": "base",
-            "lin_vel_x": command_range("lin_vel_x"),
-            "lin_vel_y": command_range("lin_vel_y"),
-            "yaw_rate": command_range("yaw_rate"),
+            "lin_vel_x": lin_vel_x,
+            "lin_vel_y": lin_vel_y,
+            "yaw_rate": yaw_rate,
             "ranges_are": "the uniform training ranges; commands outside them are extrapolation",
         },
         "task": {

@@ -5,7 +5,6 @@ a folder (see docs/robots.md).
 """
 
 from legged_cmorl.robots.loader import (
-    CONSTRAINTS,
     HOME_KEY,
     ROBOTS_DIR,
     RobotSpecError,
@@ -14,13 +13,11 @@ from legged_cmorl.robots.loader import (
     load_robot,
     robots_dir,
 )
-from legged_cmorl.robots.spec import CommandRanges, GaitSpec, RobotSpec
+from legged_cmorl.robots.spec import GaitSpec, RobotSpec
 
 __all__ = [
-    "CONSTRAINTS",
     "HOME_KEY",
     "ROBOTS_DIR",
-    "CommandRanges",
     "GaitSpec",
     "RobotSpec",
     "RobotSpecError",

@@ -14,13 +14,12 @@ from typing import Any, Callable
 
 import mujoco
 
-from legged_cmorl.robots.spec import CommandRanges, GaitSpec, RobotSpec
+from legged_cmorl.robots.spec import GaitSpec, RobotSpec
 
 import tomllib
 
 SPEC_FILE = "robot.toml"
 HOME_KEY = "home"  # keyframe every robot MJCF must define: the default standing pose
-CONSTRAINTS = ("foot_contact", "balance", "height")  # the env's constraint names, in order
 _REL_TOL = 1e-6
 _TRN_JOINT = int(mujoco.mjtTrn.mjTRN_JOINT)  # numpy ints do not compare reliably with mujoco enums
 
@@ -111,15 +110,6 @@ def _float_list(ctx: _Ctx, field: str, v: Any) -> tuple[float, ...]:
     return tuple(_float(ctx, f"{field}[{i}]", x) for i, x in enumerate(v))
 
 
-def _range(ctx: _Ctx, field: str, v: Any) -> tuple[float, float]:
-    if not isinstance(v, list) or len(v) != 2:
-        raise ctx.fail(field, f"got {v!r}", "[low, high]")
-    lo, hi = (_float(ctx, f"{field}[{i}]", x) for i, x in enumerate(v))
-    if lo > hi:
-        raise ctx.fail(field, f"low {lo} > high {hi}", "low <= high")
-    return lo, hi
-
-
 def _table(ctx: _Ctx, field: str, v: Any) -> dict:
     if not isinstance(v, dict):
         raise ctx.fail(field, f"got {v!r} ({type(v).__name__})", "a table")
@@ -147,9 +137,7 @@ _TOP: dict[str, tuple[Checker, bool]] = {
     "fall_height": (_float, True),
     "physics_dt": (_float, True),
     "control_dt": (_float, True),
-    "thresholds": (_table, True),
     "gait": (_table, True),
-    "commands": (_table, True),
 }
 _GAIT: dict[str, tuple[Checker, bool]] = {
     "kind": (_str, True),
@@ -157,14 +145,6 @@ _GAIT: dict[str, tuple[Checker, bool]] = {
     "duty": (_float, True),
     "phase_offsets": (_float_list, True),
 }
-_COMMANDS: dict[str, tuple[Checker, bool]] = {
-    "lin_vel_x": (_range, True),
-    "lin_vel_y": (_range, True),
-    "yaw_rate": (_range, True),
-    "stand_fraction": (_float, True),
-    "resample_s": (_float, True),
-}
-_THRESHOLDS: dict[str, tuple[Checker, bool]] = {name: (_float, True) for name in CONSTRAINTS}
 
 
 def _parse_table(ctx: _Ctx, prefix: str, raw: dict, schema: dict[str, tuple[Checker, bool]]) -> dict[str, Any]:
@@ -367,9 +347,6 @@ def _check_values(ctx: _Ctx, v: dict[str, Any]) -> None:
         raise ctx.fail("fall_height", f"got {v['fall_height']}", f"a height in [0, min_height {v['min_height']})")
     if not 0 < v["max_tilt_deg"] < 90:
         raise ctx.fail("max_tilt_deg", f"got {v['max_tilt_deg']}", "an angle in (0, 90) degrees")
-    for name, d in v["thresholds"].items():
-        if not 0 <= d <= 1:
-            raise ctx.fail(f"thresholds.{name}", f"got {d}", "a per-step cost rate in [0, 1]")
     gait = v["gait"]
     if gait["period_s"] <= 0:
         raise ctx.fail("gait.period_s", f"got {gait['period_s']}", "a positive period in seconds")
@@ -382,11 +359,6 @@ def _check_values(ctx: _Ctx, v: dict[str, Any]) -> None:
     for i, p in enumerate(gait["phase_offsets"]):
         if not 0 <= p < 1:
             raise ctx.fail(f"gait.phase_offsets[{i}]", f"got {p}", "a phase in [0, 1)")
-    cmd = v["commands"]
-    if not 0 <= cmd["stand_fraction"] <= 1:
-        raise ctx.fail("commands.stand_fraction", f"got {cmd['stand_fraction']}", "a fraction in [0, 1]")
-    if cmd["resample_s"] <= 0:
-        raise ctx.fail("commands.resample_s", f"got {cmd['resample_s']}", "a positive time in seconds")
 
 
 def load_robot(name_or_folder: str | os.PathLike) -> RobotSpec:
@@ -404,16 +376,14 @@ def load_robot(name_or_folder: str | os.PathLike) -> RobotSpec:
 
     v = _parse_table(ctx, "", raw, _TOP)
     v.setdefault("scene", "scene.xml")
-    v["thresholds"] = _parse_table(ctx, "thresholds.", v["thresholds"], _THRESHOLDS)
     v["gait"] = _parse_table(ctx, "gait.", v["gait"], _GAIT)
-    v["commands"] = _parse_table(ctx, "commands.", v["commands"], _COMMANDS)
     _check_values(ctx, v)
 
     scene = (folder / v["scene"]).resolve()
     model = _compile(ctx, scene)
     _check_model(ctx, model, v)
 
-    gait, cmd = v["gait"], v["commands"]
+    gait = v["gait"]
     return RobotSpec(
         name=folder.name,
         folder=folder,
@@ -433,11 +403,8 @@ def load_robot(name_or_folder: str | os.PathLike) -> RobotSpec:
         min_height=v["min_height"],
         max_tilt_deg=v["max_tilt_deg"],
         fall_height=v["fall_height"],
-        thresholds={name: v["thresholds"][name] for name in CONSTRAINTS},
         gait=GaitSpec(kind=gait["kind"], period_s=gait["period_s"], duty=gait["duty"],
                       phase_offsets=gait["phase_offsets"]),
-        commands=CommandRanges(lin_vel_x=cmd["lin_vel_x"], lin_vel_y=cmd["lin_vel_y"], yaw_rate=cmd["yaw_rate"],
-                               stand_fraction=cmd["stand_fraction"], resample_s=cmd["resample_s"]),
         physics_dt=v["physics_dt"],
         control_dt=v["control_dt"],
     )
@@ -448,5 +415,5 @@ def compile_model(spec: RobotSpec) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(spec.scene_xml))
 
 
-__all__ = ["CONSTRAINTS", "HOME_KEY", "ROBOTS_DIR", "SPEC_FILE", "RobotSpecError", "compile_model", "list_robots",
+__all__ = ["HOME_KEY", "ROBOTS_DIR", "SPEC_FILE", "RobotSpecError", "compile_model", "list_robots",
            "load_robot", "robots_dir"]

@@ -1,7 +1,8 @@
-"""The robot spec: what the tasks need to know about a robot beyond its MJCF.
+"""The robot spec: what the tasks need to know about a robot's body beyond its MJCF.
 
 One folder per robot under `robots/<name>/` holds `scene.xml` (robot + floor + light), the robot MJCF it includes,
-and `robot.toml`, parsed into `RobotSpec` by `legged_cmorl.robots.load_robot` and validated against the MJCF.
+and `robot.toml`, parsed into `RobotSpec` by `legged_cmorl.robots.load_robot` and validated against the MJCF. What a
+task asks of the robot (objectives, constraint thresholds, command ranges) is the task's, `legged_cmorl.envs.tasks`.
 """
 
 from __future__ import annotations
@@ -21,17 +22,6 @@ class GaitSpec:
 
 
 @dataclass(frozen=True)
-class CommandRanges:
-    """Velocity commands sampled uniformly per episode and resampled every `resample_s` seconds."""
-
-    lin_vel_x: tuple[float, float]  # m/s, forward
-    lin_vel_y: tuple[float, float]  # m/s, lateral; (0, 0) disables it
-    yaw_rate: tuple[float, float]  # rad/s
-    stand_fraction: float  # share of envs told to stand still (zero command)
-    resample_s: float
-
-
-@dataclass(frozen=True)
 class RobotSpec:
     name: str
     folder: Path
@@ -48,11 +38,9 @@ class RobotSpec:
     foot_geoms: tuple[str, ...]  # contact geoms of the feet, one per foot
     termination_bodies: tuple[str, ...]  # bodies whose floor contact ends an episode (base, thighs)
     nominal_height: float  # m, base height standing in the default pose
-    min_height: float  # m, height constraint: cost 1 while the base is below it
-    max_tilt_deg: float  # balance constraint: cost 1 while the base tilts more than this
+    min_height: float  # m, the height constraint's limit: cost 1 while the base is below it
+    max_tilt_deg: float  # the balance constraint's limit: cost 1 while the base tilts more than this
     fall_height: float  # m, terminate below this base height
-    thresholds: dict[str, float]  # per-step constraint thresholds: {"foot_contact", "balance", "height"}
     gait: GaitSpec
-    commands: CommandRanges
     physics_dt: float  # MJCF timestep, s (validated against the MJCF option)
     control_dt: float  # policy period, s; a multiple of physics_dt

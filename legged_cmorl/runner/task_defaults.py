@@ -1,14 +1,15 @@
 """Per-task training defaults: what a task trains with unless a flag or `--set` says otherwise.
 
-Most settings suit every task and live in the config dataclasses. Where a task needs another value, it is stated
-here once, for every method: `legged-cmorl train --task biped` (any `--algo`) and `legged-cmorl bench learn --task
-biped` then train the recipe that is measured, without the user having to know it. The items are the `--set` items
-of the task's recipe, with keys resolved the way `--set` resolves them (`runner.config.override_key`), so a bare
-`cost_margin` reaches `comoga.cost_margin` of the trainer's methods and `ppo_lag.cost_margin` of ppo-lag alike. An
-item a method's config has no field for (ppo-lag has no warm-up) does not apply to it.
+Most settings suit every task and live in the config dataclasses. Where a task needs another value, its
+declaration states it once, for every method (`TaskSpec.training` in `legged_cmorl.envs.tasks`): `legged-cmorl
+train --task biped` (any `--algo`) and `legged-cmorl bench learn --task biped` then train the task's recipe without
+the user having to know it. The items are `--set` items, with keys resolved the way `--set` resolves them
+(`runner.config.override_key`), so a bare `cost_margin` reaches `comoga.cost_margin` of the trainer's methods and
+`ppo_lag.cost_margin` of ppo-lag alike. An item a method's config has no field for (ppo-lag has no warm-up) does not
+apply to it.
 
 Order: the config's defaults, then the task's defaults, then train's flags and `--set` (which win). config.json
-records the resulting values, so a run's record does not depend on this table.
+records the resulting values, so a run's record does not depend on the declaration.
 """
 
 from __future__ import annotations
@@ -16,22 +17,16 @@ from __future__ import annotations
 import json
 from typing import Any, Callable, TypeVar
 
-# No import of the config modules here: `legged-cmorl tasks` reads the table without loading torch.
-TASK_TRAINING_DEFAULTS: dict[str, dict[str, Any]] = {
-    # Falls are absorbing, so the biped's balance and height estimates start far above their budgets and every
-    # group step of its first ~105 iterations is a recovery step. With the 150-iteration warm-up the universal
-    # phase began before it walked and every preference stepped in place (HV 0.58); a 300-iteration warm-up,
-    # 500 in all, and margin 0.2 walk at every seed tried (HV 0.65-0.70, docs/training.md "The biped walks").
-    "biped": {"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.2},
-}
+from legged_cmorl.envs.tasks import TASKS
 
 C = TypeVar("C")
 
 
 def task_defaults(task: str) -> dict[str, Any]:
-    """A copy of the task's row of the table (empty for a task without defaults, or an unknown task: that error
-    belongs to the env)."""
-    return dict(TASK_TRAINING_DEFAULTS.get(task, {}))
+    """A copy of the task's training recipe (empty for a task without one, or an unknown task: that error belongs
+    to the env)."""
+    spec = TASKS.get(task)
+    return dict(spec.training) if spec is not None else {}
 
 
 def task_default_items(config: Any, task: str) -> list[str]:
