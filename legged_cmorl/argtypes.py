@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Callable
+from collections.abc import Callable
 
 # Seeds fit 32 bits: numpy, torch and MuJoCo all take them, with room for the offsets derived from them.
 SEED_MAX = 2**32 - 1

@@ -15,8 +15,8 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable, Iterator
 
 # `.NAME.PID-XXXXXXXX.tmp` (files written before the PID was part of the name: `.NAME.XXXXXXXX.tmp`)
 ATOMIC_TEMPORARY = re.compile(r"^\..+\.(?:(\d+)-)?[a-z0-9_]+\.tmp$")

@@ -11,8 +11,9 @@ from __future__ import annotations
 import json
 import math
 import typing
+from collections.abc import Callable
 from dataclasses import asdict, fields
-from typing import Any, Callable
+from typing import Any
 
 Check = tuple[bool, str, str, Any]  # (ok, "section.key", what was expected, the value)
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from analytic_env import AnalyticEnv
+
 from legged_cmorl.algo import registry
 from legged_cmorl.algo.comoga import aggregate
 from legged_cmorl.algo.registry import Algorithm, algorithm_names, get_algorithm
@@ -29,6 +29,15 @@ def test_import_contracts_hold():
     proc = subprocess.run([lint, "--no-cache"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
     assert "0 broken" in proc.stdout
+
+
+def test_ruff_finds_nothing():
+    """pyproject.toml's ruff rules hold for every Python file of the repository."""
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent))
+    assert ruff is not None, "ruff is a dev dependency (make install)"
+    proc = subprocess.run([ruff, "check", "--no-cache", "--output-format", "concise", "."], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
 
 
 def test_every_algorithm_is_registered_once_with_its_trainer():

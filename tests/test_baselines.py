@@ -12,12 +12,12 @@ import torch
 
 from legged_cmorl.algo.multipliers import LagrangeMultipliers
 from legged_cmorl.algo.ppo_lag_env import PreferenceLagrangianVecEnv
-from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run
-from legged_cmorl.runner.config import ConfigError, PpoLagConfig, apply_overrides
-from legged_cmorl.runner.ppo_lag import latest_checkpoint, train_ppo_lag
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.envs import make
+from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run
 from legged_cmorl.policy import load_policy
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, apply_overrides
+from legged_cmorl.runner.ppo_lag import latest_checkpoint, train_ppo_lag
 
 
 # ------------------------------------------------------------------------------------------------ multipliers
@@ -231,8 +231,8 @@ def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys)
     """`legged-cmorl train --algo ppo-lag ...` hands its parsed arguments to `main_from_train_args`."""
     import argparse
 
-    from legged_cmorl.runner.ppo_lag import main_from_train_args
     from legged_cmorl.runner.cli import add_arguments
+    from legged_cmorl.runner.ppo_lag import main_from_train_args
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

@@ -11,9 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 import browser_setup
+import pytest
 
 SCRIPT = Path(__file__).resolve().parent / "browser_setup.py"
 

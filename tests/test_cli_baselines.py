@@ -17,7 +17,8 @@ def test_ppo_lag_run_trains_and_evaluates_through_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"checkpoint {run_dir / 'checkpoints' / 'latest.pt'}" in err
     for command in (f"legged-cmorl eval {run_dir}", f"legged-cmorl explore {run_dir}",
-                    f"legged-cmorl export {run_dir} --out {run_dir / 'export'}", f"tensorboard --logdir {run_dir / 'tb'}"):
+                    f"legged-cmorl export {run_dir} --out {run_dir / 'export'}",
+                    f"tensorboard --logdir {run_dir / 'tb'}"):
         assert command in err
 
     assert main(["eval", str(run_dir), "--grid", "2", "--episodes", "1", "--horizon", "0.5", "--json"]) == 0

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_comoga import DAMP, EPS, matrix_fvp, one_thread, primal_reference, spd  # noqa: F401 (fixture)
 
 from legged_cmorl.algo.cagrad_lag import cagrad_step
+from legged_cmorl.algo.comoga import aggregate
 from legged_cmorl.algo.lag import lag_step
 from legged_cmorl.algo.ls import ls_step
 from legged_cmorl.algo.registry import algorithm_names, get_algorithm
-from legged_cmorl.algo.comoga import aggregate
-from test_comoga import DAMP, EPS, matrix_fvp, one_thread, primal_reference, spd  # noqa: F401 (fixture)
 
 
 def args(h, g, b, m, w):

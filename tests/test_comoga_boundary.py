@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference
 
 from legged_cmorl.algo.comoga import aggregate, boundary_scale
-from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference
 
 
 def run_extended(h, g, b, m, w):

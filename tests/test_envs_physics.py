@@ -177,7 +177,7 @@ def test_same_seed_identical_different_seed_differs():
 def test_timeout_is_truncation_with_final_obs():
     env = make("quadruped", num_envs=2, seed=0, episode_length_s=0.1, **EXACT)  # 5 control steps
     env.reset()
-    for i in range(5):
+    for _ in range(5):
         obs, _, _, term, trunc, info = env.step(np.zeros((2, 12), np.float32))
     assert trunc.all() and not term.any() and np.array_equal(info["time_outs"], trunc)
     assert not np.array_equal(info["final_obs"], obs)  # obs is the next episode's first
@@ -279,8 +279,8 @@ def test_observation_terms_follow_documented_formulas():
     np.testing.assert_allclose(t["joint_vel"], 2.0, rtol=1e-6)
     np.testing.assert_allclose(t["last_action"], 0.0)
     np.testing.assert_allclose(t["gait_phase"], [0.0, 1.0], atol=1e-7)  # t = 0 at an episode's start
-    assert [term.name for term in env.obs_layout] == ["base_lin_vel", "base_ang_vel", "projected_gravity", "command", "joint_pos",
-                                                      "joint_vel", "last_action", "gait_phase"]
+    assert [term.name for term in env.obs_layout] == ["base_lin_vel", "base_ang_vel", "projected_gravity", "command",
+                                                      "joint_pos", "joint_vel", "last_action", "gait_phase"]
 
 
 def test_frozen_commands_survive_automatic_resets():

@@ -6,7 +6,6 @@ rollout produces can be checked exactly; the real quadruped is exercised in test
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browser_setup import cannot_install_reason, find_browser
 from websockets.sync.client import connect
 
 from apps.explorer.app import AppConfig, ExplorerApp
 from apps.explorer.runs import load_runs
 from apps.explorer.untrained import write_untrained_run
-from browser_setup import cannot_install_reason, find_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -19,12 +19,12 @@ import websockets.exceptions
 import websockets.sync.client
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from viser import _messages
 
 from apps.explorer.app import AppConfig, ExplorerApp
 from apps.explorer.guard import origin_allowed, value_problem
 from apps.explorer.runs import load_runs
 from apps.explorer.untrained import write_untrained_run
-from viser import _messages
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [1.0, -1.6, 0.7], "fov": 1.0,
           "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.15],

@@ -135,7 +135,7 @@ def test_vector_env_is_the_batched_env_with_same_step_autoreset():
     obs, _ = envs.reset(seed=7)
     np.testing.assert_array_equal(obs, twin.reset(seed=7))
     rng = np.random.default_rng(0)
-    for k in range(5):
+    for _ in range(5):
         actions = rng.uniform(-1, 1, (4, 12)).astype(np.float32)
         obs, rewards, terminations, truncations, info = envs.step(actions)
         t_obs, objectives, costs, t_term, t_trunc, t_info = twin.step(actions)

@@ -9,8 +9,8 @@ import signal
 import numpy as np
 import pytest
 import torch
-
 from analytic_env import AnalyticEnv
+
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint
 from legged_cmorl.policy import load_policy
 from legged_cmorl.runner.config import TrainConfig, apply_overrides
@@ -71,8 +71,8 @@ def test_resume_refuses_a_config_whose_network_is_not_the_checkpoints(tmp_path):
     trunk = config["network"]["critic_trunk"]
     config["network"]["critic_trunk"] = "shared" if trunk != "shared" else "separate"
     config_path.write_text(json.dumps(config))
-    with pytest.raises(CheckpointError, match=f"network: expected .*'critic_trunk': '{config['network']['critic_trunk']}'"
-                                              f".* got .*'{trunk}'"):
+    other = config["network"]["critic_trunk"]
+    with pytest.raises(CheckpointError, match=f"network: expected .*'critic_trunk': '{other}'.* got .*'{trunk}'"):
         Session.resume(tmp_path / "part", iterations=4, env_factory=analytic_factory())
 
 

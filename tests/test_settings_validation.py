@@ -14,10 +14,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from legged_cmorl.runner.config import PpoLagConfig
-from legged_cmorl.runner.config import apply_overrides as apply_ppo
 from legged_cmorl.cli import main
-from legged_cmorl.runner.config import ConfigError, TrainConfig, apply_overrides, load_config_file
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, TrainConfig, apply_overrides, load_config_file
+from legged_cmorl.runner.config import apply_overrides as apply_ppo
 
 
 def _numeric_keys(config) -> list[str]:

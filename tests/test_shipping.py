@@ -14,9 +14,9 @@ from untrained import write_untrained_run  # noqa: E402
 
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
 from legged_cmorl.evaluate.evaluation import evaluate, evaluate_tracking_grid, write_outputs, write_tracking  # noqa: E402
-from legged_cmorl.evaluate.tracking import TrackingConfig  # noqa: E402
 from legged_cmorl.evaluate.rollout import RolloutConfig  # noqa: E402
 from legged_cmorl.evaluate.subjects import subject_from_run  # noqa: E402
+from legged_cmorl.evaluate.tracking import TrackingConfig  # noqa: E402
 from legged_cmorl.io import default_mode  # noqa: E402
 from legged_cmorl.policy import load_policy  # noqa: E402
 from legged_cmorl.shipping import CHECK_SETTINGS, ship, short_check  # noqa: E402

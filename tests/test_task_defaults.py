@@ -9,14 +9,19 @@ from pathlib import Path
 
 import pytest
 
-from legged_cmorl.runner.config import PpoLagConfig
-from legged_cmorl.runner.ppo_lag import ppo_lag_config
-from legged_cmorl.bench.learn import (default_iterations, expected_changes, markdown_table, method_settings,
-                                     reusable_run, summarise)
+from legged_cmorl.bench.learn import (
+    default_iterations,
+    expected_changes,
+    markdown_table,
+    method_settings,
+    reusable_run,
+    summarise,
+)
 from legged_cmorl.cli.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
-from legged_cmorl.runner.config import ConfigError, TrainConfig, changed_settings
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, TrainConfig, changed_settings
+from legged_cmorl.runner.ppo_lag import ppo_lag_config
 from legged_cmorl.runner.task_defaults import task_default_items, task_defaults
 
 

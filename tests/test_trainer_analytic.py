@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from analytic_env import COST_THRESHOLD, AnalyticEnv, front_point, objectives_of
+
 from legged_cmorl.runner.config import TrainConfig, apply_overrides
 from legged_cmorl.runner.trainer import Trainer
 

@@ -76,7 +76,7 @@ def test_batched_policy_gradients_match_one_autograd_call_per_head():
     params = flat_params(actor)
     w = group.preference.expand(len(group.obs), -1)
     gamma = updater.config.gamma
-    for k, (weights, expected) in enumerate([(group.obj_adv[:, 0], g[0]), (group.obj_adv[:, 1], g[1]),
+    for _k, (weights, expected) in enumerate([(group.obj_adv[:, 0], g[0]), (group.obj_adv[:, 1], g[1]),
                                              (group.cost_adv[:, 0] / (1 - gamma), b[0])]):
         log_prob = actor.distribution(group.obs, w).log_prob(group.actions).sum(-1)
         grads = torch.autograd.grad((log_prob * weights).mean(), params)

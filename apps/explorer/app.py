@@ -22,9 +22,10 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import viser
@@ -114,7 +115,7 @@ class ExplorerApp:
     def url(self) -> str:
         return f"http://{self.config.host}:{self.server.get_port()}"
 
-    def start(self) -> "ExplorerApp":
+    def start(self) -> ExplorerApp:
         self._thread.start()
         return self
 
@@ -408,7 +409,7 @@ class ExplorerApp:
         rows = []
         for k in range(self.sim.lanes):
             cells = []
-            for m, name in enumerate(self.sim.constraint_names):
+            for m, _name in enumerate(self.sim.constraint_names):
                 bad = means[k, m] > self.sim.thresholds[m]
                 colour = "#d62728" if bad else "#2ca02c"
                 cells.append(f"<td style='color:{colour};padding:0 6px'>{means[k, m]:.3f} / "
@@ -531,7 +532,7 @@ class ExplorerApp:
                 wait = 0.2
             time.sleep(wait)
 
-    def _tick(self, clock: "_LoopClock") -> None:
+    def _tick(self, clock: _LoopClock) -> None:
         """One pass: rebuild if asked, step what is due, stream the scene, render, refresh plots and status."""
         cfg = self.config
         if self._rebuild is not None:

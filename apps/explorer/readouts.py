@@ -9,8 +9,8 @@ time (uPlot reads x as Unix time by default and would print "1/1/70 12:01am").
 from __future__ import annotations
 
 import html
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

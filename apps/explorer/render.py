@@ -14,9 +14,9 @@ from __future__ import annotations
 import copy
 import queue
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -47,7 +47,7 @@ class RenderThread:
         self._thread.start()
 
     # ---- public API (any thread) ----
-    def submit(self, fn: Callable[["RenderThread"], object]) -> Future:
+    def submit(self, fn: Callable[[RenderThread], object]) -> Future:
         future: Future = Future()
         self._jobs.put((fn, future))
         return future

@@ -137,7 +137,7 @@ def aggregate(
     step is exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
-    n_obj, n_con = g.shape[0], b.shape[0]
+    n_obj = g.shape[0]
     rows = torch.cat([g, b], dim=0)
     cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
     solutions = cg.solutions

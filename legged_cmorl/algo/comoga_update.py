@@ -24,19 +24,20 @@ Choices the paper leaves open, made here **[ours]**:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from legged_cmorl.algo.comoga_config import ComogaConfig
 from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.gae import gae
 from legged_cmorl.algo.modules import UniversalActor
-from legged_cmorl.algo.storage import Rollout, bootstrap_values
-from legged_cmorl.algo.comoga_config import ComogaConfig
 from legged_cmorl.algo.registry import get_algorithm
+from legged_cmorl.algo.storage import Rollout, bootstrap_values
 
 AggregateFn = Callable[..., Any]
 

@@ -21,8 +21,8 @@ use that order, so a step from `comoga.aggregate` applies with ``set_flat_params
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import torch
 from torch import nn

@@ -21,7 +21,8 @@ ppo-lag runner (`legged_cmorl.runner.ppo_lag`) writes to metrics.jsonl.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch

@@ -10,9 +10,10 @@ trains the task's training length (the quadruped 350 iterations, the biped 500).
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
 and, from the budget, the same number of iterations): an rsl_rl-trained method (ppo-lag) through
 `legged_cmorl.runner.ppo_lag.train_ppo_lag` in this process; the universal trainer's methods (comoga, ls, lag,
-cagrad-lag: `legged_cmorl.algo.registry`) through `legged_cmorl.cli.main(["train", ...])` in a subprocess, so a method the trainer does not accept yet fails visibly (its error is in the table) instead of
-being skipped. Every run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid,
-commands and horizon, and RUN_DIR/eval/ is written as `legged-cmorl eval` would.
+cagrad-lag: `legged_cmorl.algo.registry`) through `legged_cmorl.cli.main(["train", ...])` in a subprocess, so a
+method the trainer does not accept yet fails visibly (its error is in the table) instead of being skipped. Every
+run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid, commands and horizon,
+and RUN_DIR/eval/ is written as `legged-cmorl eval` would.
 
 Per method, mean and std (sample, over the seeds that finished) of: hypervolume, sparsity, expected utility, own
 utility, worst constraint violation over the grid (max over points and constraints of cost - threshold, per step,
@@ -399,8 +400,8 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
                   force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
                   log=None) -> dict[str, Any]:
     from legged_cmorl.algo.registry import get_algorithm
-    from legged_cmorl.evaluate.curves import load_curve, plot_learning_curves
     from legged_cmorl.envs import make
+    from legged_cmorl.evaluate.curves import load_curve, plot_learning_curves
     from legged_cmorl.runner.task_defaults import task_defaults
 
     log = sys.stderr if log is None else log  # looked up per call, so a redirected stderr gets the progress lines
@@ -474,7 +475,8 @@ def main(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / f"bench-learn-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         algos = args.algos or list(all_algos())
-        doc = run_benchmark(args.task, args.budget, args.seeds, algos, args.num_envs, args.steps_per_env, out, grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
+        doc = run_benchmark(args.task, args.budget, args.seeds, algos, args.num_envs, args.steps_per_env, out,
+                            grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
                             reuse=args.reuse, overrides=args.overrides)
     except ValueError as exc:
         print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)

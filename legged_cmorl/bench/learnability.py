@@ -18,7 +18,6 @@ import contextlib
 import copy
 import io
 import json
-import sys
 import time
 from typing import Any
 
@@ -51,9 +50,9 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
     from rsl_rl.runners import OnPolicyRunner
     from tensordict import TensorDict
 
-    from legged_cmorl.runner.ppo_lag import ppo_lag_config
     from legged_cmorl.envs import make
     from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
+    from legged_cmorl.runner.ppo_lag import ppo_lag_config
 
     config = ppo_lag_config(task, iterations, num_envs, seed, overrides + [f"run.steps_per_env={steps}"])
     env = make(task, num_envs=num_envs, seed=seed, **config.run.env_overrides)
@@ -87,8 +86,8 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking, format_tracking
 
     start = time.perf_counter()
-    policy, env, train_cfg, iterations = train_tracking_ppo(args.task, args.iterations, args.num_envs, args.steps, args.seed,
-                                                list(args.overrides))
+    policy, env, train_cfg, iterations = train_tracking_ppo(args.task, args.iterations, args.num_envs, args.steps,
+                                                            args.seed, list(args.overrides))
     train_s = time.perf_counter() - start
     w = np.eye(env.num_objectives)[:1]
 

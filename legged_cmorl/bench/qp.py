@@ -23,17 +23,17 @@ import json
 import platform
 import statistics
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from scipy.optimize import LinearConstraint, minimize
 
-from legged_cmorl.argtypes import seed as seed_arg
 from legged_cmorl.algo import dual_qp
 from legged_cmorl.algo.comoga import aggregate
 from legged_cmorl.algo.fisher import flat_grad, make_fisher_vp, num_params, solve_many
 from legged_cmorl.algo.modules import UniversalActor
+from legged_cmorl.argtypes import seed as seed_arg
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -50,8 +50,8 @@ def _ppo_runner(env: Any, steps: int, network: Any):
     std and PPO settings), on this batch; only logging and checkpointing are switched off."""
     from rsl_rl.runners import OnPolicyRunner
 
-    from legged_cmorl.runner.config import PpoLagConfig
     from legged_cmorl.envs.rsl_rl_env import RslRlVecEnv
+    from legged_cmorl.runner.config import PpoLagConfig
 
     baseline = PpoLagConfig(network=network)
     baseline.run.num_envs, baseline.run.steps_per_env = env.num_envs, steps

@@ -22,7 +22,6 @@ from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_arra
 from legged_cmorl.envs.tasks import TaskSpec
 from legged_cmorl.robots.spec import RobotSpec
 
-
 # Version of the `state_dict()` layout; load_state_dict refuses any other.
 STATE_FORMAT = 1
 _STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_reset", "episode_step", "commands",

@@ -1,4 +1,4 @@
-"""gymnasium ids of the tasks: `legged_cmorl/Quadruped-v0`, `legged_cmorl/Biped-v0`, registered on `import legged_cmorl`.
+"""gymnasium ids of the tasks (`legged_cmorl/Quadruped-v0`, `legged_cmorl/Biped-v0`), registered on import.
 
 Each id has the single env (`LeggedGymEnv`) as its entry point, the batched `gymnasium.vector.VectorEnv` view
 (`LeggedVectorEnv`) as its vector entry point, and the task's episode length in steps as `max_episode_steps`.

@@ -7,7 +7,7 @@ trained here has the universal policy's input layout [obs, w].
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch

@@ -12,7 +12,8 @@ values, so it goes last, on top of any gymnasium wrappers (TimeLimit, RecordVide
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np

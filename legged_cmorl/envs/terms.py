@@ -8,8 +8,9 @@ the world-frame linear velocity and qvel[3:6] the body-frame angular velocity.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 

@@ -14,7 +14,7 @@ episode ends in a fall, its remaining steps of the fixed horizon score these (se
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -84,10 +84,10 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from legged_cmorl.evaluate.evaluation import evaluate, evaluate_tracking_grid, write_outputs, write_tracking
-    from legged_cmorl.evaluate.tracking import TrackingConfig, format_tracking_summary
     from legged_cmorl.evaluate.report import format_table
     from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
     from legged_cmorl.evaluate.subjects import is_rsl_rl_run, subject_from_rsl_rl_run, subject_from_run
+    from legged_cmorl.evaluate.tracking import TrackingConfig, format_tracking_summary
 
     try:
         source = args.run_dir

@@ -12,18 +12,17 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import matplotlib.transforms  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from legged_cmorl.io import atomic_write_with  # noqa: E402
 
-
 DPI = 110
 
 
-def _save(fig: "plt.Figure", path: str | os.PathLike) -> None:
+def _save(fig: plt.Figure, path: str | os.PathLike) -> None:
     atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight"))
     plt.close(fig)
 
@@ -78,7 +77,7 @@ def _clusters(xy: np.ndarray, radius: float) -> list[list[int]]:
     return list(groups.values())
 
 
-def _label_points(ax: "plt.Axes", points: np.ndarray, w: np.ndarray) -> None:
+def _label_points(ax: plt.Axes, points: np.ndarray, w: np.ndarray) -> None:
     """Label the points [n, 2] of `ax` with their preferences, no label over another, a marker or the legend.
 
     Points closer than LABEL_MERGE_PX share one label with the range of their preferences; each label takes the
@@ -119,7 +118,7 @@ def _label_points(ax: "plt.Axes", points: np.ndarray, w: np.ndarray) -> None:
         blocked.append(best[2])
 
 
-def _overlap(a: "matplotlib.transforms.Bbox", b: "matplotlib.transforms.Bbox") -> float:
+def _overlap(a: matplotlib.transforms.Bbox, b: matplotlib.transforms.Bbox) -> float:
     """Area shared by two screen boxes (0 when apart)."""
     return max(0.0, min(a.x1, b.x1) - max(a.x0, b.x0)) * max(0.0, min(a.y1, b.y1) - max(a.y0, b.y0))
 
@@ -134,7 +133,7 @@ def plot_constraints(report: dict[str, Any], path: str | os.PathLike) -> None:
     _save(constraints_figure(report), path)
 
 
-def front_figure(report: dict[str, Any]) -> "plt.Figure":
+def front_figure(report: dict[str, Any]) -> plt.Figure:
     """Objective plane(s): feasible points filled, infeasible ones as crosses, coloured by w[0]; the CP front joined
     and ringed; each point labelled with its preference, points on top of each other with one label naming their
     range (`_label_points`). N > 2 objectives: one panel per pair."""
@@ -174,7 +173,7 @@ def front_figure(report: dict[str, Any]) -> "plt.Figure":
     return fig
 
 
-def constraints_figure(report: dict[str, Any]) -> "plt.Figure":
+def constraints_figure(report: dict[str, Any]) -> plt.Figure:
     """One panel per constraint: mean per-step cost (+- std over episodes) against its threshold, across the grid,
     and the walking commands' cost alone when the evaluation had a stand episode. x is w[0] for two objectives, the
     grid index otherwise. One legend above the panels, with the entries some panel shows."""

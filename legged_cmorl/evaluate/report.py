@@ -11,7 +11,8 @@ output"; keys beyond the contract are documented in docs/evaluation.md.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

@@ -22,8 +22,9 @@ safe — and stepping on in the auto-reset episode would hide the fall. Falls ar
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -17,8 +17,9 @@ With `randomize=True` the task's domain randomisation is on and every robot gets
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -17,8 +17,8 @@ import json
 import os
 import re
 import shutil
-import warnings
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,9 +27,9 @@ import numpy as np
 import torch
 
 from legged_cmorl.checkpoint import CheckpointError
-from legged_cmorl.io import remove_stale_temporaries
 from legged_cmorl.export.graph import DeployablePolicy, onnx_bytes, onnx_session, torchscript_bytes
 from legged_cmorl.export.metadata import build_policy_json, onnx_metadata
+from legged_cmorl.io import remove_stale_temporaries
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
 EXPORTED_FILES = ("policy.onnx", "policy.pt", "policy.json")

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import math
 import os
+import tomllib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import mujoco
 
 from legged_cmorl.robots.spec import GaitSpec, RobotSpec
-
-import tomllib
 
 SPEC_FILE = "robot.toml"
 HOME_KEY = "home"  # keyframe every robot MJCF must define: the default standing pose

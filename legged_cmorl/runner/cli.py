@@ -43,10 +43,9 @@ def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
 
 
 def main(args: argparse.Namespace) -> int:
+    from legged_cmorl.algo.registry import get_algorithm
     from legged_cmorl.runner.next_steps import next_commands_text
     from legged_cmorl.runner.session import RunDirError, Session
-
-    from legged_cmorl.algo.registry import get_algorithm
 
     try:
         rsl_rl = args.algo is not None and get_algorithm(args.algo).trainer == "rsl_rl"
@@ -73,7 +72,8 @@ def main(args: argparse.Namespace) -> int:
         else:
             config = build_config(args)
             if not isinstance(config, TrainConfig):
-                raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass --algo {config.run.algo}")
+                raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass "
+                                  f"--algo {config.run.algo}")
             session = Session.new(config, args.run_dir, force=args.force)
             print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
     except (ConfigError, CheckpointError, RunDirError, ValueError) as exc:

@@ -20,8 +20,15 @@ from legged_cmorl.algo.modules import ACTIVATIONS, CRITIC_TRUNKS, NetworkConfig
 from legged_cmorl.algo.ppo_lag import PpoLagSettings, ppo_lag_checks, rsl_rl_train_cfg
 from legged_cmorl.algo.registry import algorithm_names, get_algorithm
 from legged_cmorl.argtypes import SEED_MAX
-from legged_cmorl.settings import (Check, ConfigError, apply_dotted_overrides, check_settings, fill_sections,
-                                   flat_keys, override_key)
+from legged_cmorl.settings import (
+    Check,
+    ConfigError,
+    apply_dotted_overrides,
+    check_settings,
+    fill_sections,
+    flat_keys,
+    override_key,
+)
 
 __all__ = ["ConfigError", "PpoLagConfig", "RunConfig", "TrainConfig", "apply_overrides", "changed_settings",
            "config_from_dict", "default_config_type", "load_config_file", "override_key", "training_thresholds"]
@@ -57,7 +64,7 @@ class TrainConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
         """Rebuild from config.json; unknown sections or keys raise ConfigError listing the valid ones."""
         return fill_sections(cls(), data, validate)
 
@@ -81,7 +88,7 @@ class PpoLagConfig:
         return rsl_rl_train_cfg(self.ppo_lag, self.network, self.run.steps_per_env, self.run.save_interval)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "PpoLagConfig":
+    def from_dict(cls, data: dict[str, Any]) -> PpoLagConfig:
         """Rebuild from config.json's sections (other top-level keys, e.g. "rsl_rl", are ignored)."""
         return fill_sections(cls(), data, validate_ppo_lag, sections=("run", "ppo_lag", "network"))
 

@@ -10,8 +10,8 @@ Run folder (RUN_DIR), the layout of every algorithm (docs/training.md):
     config.json      this package's config (run / ppo_lag / network), "rsl_rl": the runner's train_cfg (eval rebuilds
                      the actor from it), "env": names and per-step thresholds
     checkpoints/     iter_NNNNNN.pt (N iterations done: every save_interval iterations and the last one) and
-                     latest.pt, in the project's checkpoint format (`runner.ppo_lag_checkpoints`: the actor converted to a
-                     UniversalActor, plus rsl_rl's own saved dict); the runner's save() is pointed here
+                     latest.pt, in the project's checkpoint format (`runner.ppo_lag_checkpoints`: the actor
+                     converted to a UniversalActor, plus rsl_rl's own saved dict); the runner's save() points here
     tb/              the runner's log_dir: its TensorBoard events (rsl_rl's own tags)
     metrics.jsonl    one row per iteration: objectives/*, costs/*, multipliers/*, env_steps, time/iteration, ...
     multipliers.json the current multipliers with their names, learning rate and history
@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from legged_cmorl.io import atomic_write_text
-from legged_cmorl.runner.config import ConfigError, PpoLagConfig, apply_overrides, training_thresholds, validate_ppo_lag
+from legged_cmorl.runner.config import ConfigError, PpoLagConfig, training_thresholds, validate_ppo_lag
 
 FORMAT = "legged-cmorl-baseline/1"
 RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints", "tb", "multipliers.json", "summary.json", "train.log")
@@ -138,7 +138,7 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
         runner = OnPolicyRunner(vec, copy.deepcopy(train_cfg), log_dir=str(run_dir / "tb"), device="cpu")
 
         def save(path: str, infos: dict | None = None) -> None:
-            """OnPolicyRunner.save's dict, written as checkpoints/iter_N.pt + latest.pt instead of log_dir/model_N.pt."""
+            """OnPolicyRunner.save's dict, as checkpoints/iter_N.pt + latest.pt instead of log_dir/model_N.pt."""
             state = runner.alg.save()
             state["iter"], state["infos"] = runner.current_learning_iteration, infos
             save_ppo_lag_checkpoint(run_dir / "checkpoints", env, config.network, p.gamma, run_dir.name, state)

@@ -11,10 +11,11 @@ import shutil
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from legged_cmorl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from legged_cmorl.checkpoint import load_checkpoint, save_checkpoint
 from legged_cmorl.io import atomic_write_text, remove_stale_temporaries
 from legged_cmorl.runner.config import TrainConfig, load_config_file
 from legged_cmorl.runner.logger import MetricsLogger
@@ -58,7 +59,7 @@ class _StopFlag:
         self.stop = False
         self._previous: Any = None
 
-    def __enter__(self) -> "_StopFlag":
+    def __enter__(self) -> _StopFlag:
         try:
             self._previous = signal.signal(signal.SIGINT, self._handle)
             self._previous_term = signal.signal(signal.SIGTERM, self._handle_term)  # `kill PID`: the same clean stop
@@ -96,7 +97,7 @@ class Session:
     # ---------------------------------------------------------------- construction
     @classmethod
     def new(cls, config: TrainConfig, run_dir: Path | None = None, force: bool = False,
-            env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None) -> "Session":
+            env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None) -> Session:
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
         if run_dir.exists() and not run_dir.is_dir():
             raise RunDirError(f"{run_dir}: expected a folder for the run, found a file")
@@ -117,13 +118,14 @@ class Session:
 
     @classmethod
     def resume(cls, run_dir: Path, iterations: int | None = None, env_factory: EnvFactory = make_task_env,
-               aggregate_fn: Any = None) -> "Session":
+               aggregate_fn: Any = None) -> Session:
         run_dir = Path(run_dir)
         if not (run_dir / "config.json").is_file():
             raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
         config = load_config_file(run_dir / "config.json")
         if not isinstance(config, TrainConfig):
-            raise RunDirError(f"{run_dir}: a {config.run.algo} run (rsl_rl's runner) cannot be resumed; start a new one")
+            raise RunDirError(f"{run_dir}: a {config.run.algo} run (rsl_rl's runner) cannot be resumed; start a new "
+                              f"one")
         payload = load_checkpoint(run_dir)
         if iterations is not None:
             config.run.iterations = int(iterations)

@@ -15,7 +15,8 @@ records the resulting values, so a run's record does not depend on the declarati
 from __future__ import annotations
 
 import json
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from legged_cmorl.envs.tasks import TASKS
 
