@@ -258,8 +258,7 @@ class ComogaUpdater:
         """The group's target, with the step halved until its true mean KL from pi_old is within the region.
 
         The region is the quadratic model 1/2 dtheta^T H dtheta <= max_kl; far from theta_old that model can be
-        badly wrong (a single-objective quadruped run measured true KLs of 0.2-0.4 against a 0.03 region, and the
-        universal policy jumped with it). TRPO checks the true KL after its step for this reason; here a step whose
+        badly wrong, with true KLs many times the region's and the universal policy jumping with them. TRPO checks the true KL after its step for this reason; here a step whose
         true KL exceeds `kl_backtrack_ratio * max_kl` is halved, at most `kl_backtrack_steps` times (the last
         halving is kept even if still over). Returns (target, step, halvings, true KL).
         """

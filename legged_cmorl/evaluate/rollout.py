@@ -9,9 +9,8 @@ The command set mirrors the task's command distribution, so a point's costs esti
 defines (and the trainer keeps): `episodes` walking commands drawn from the robot's ranges, plus one stand command
 (0, 0, 0) weighted by the task's share of stand commands (`env.stand_fraction`, 10 % on both robots). Each point
 is then the weighted mean over its episodes (`GridRollout.episode_weights`). Without the stand episode, a policy
-held to d in training on a mix that is 10 % cheap standing could walk at up to d / 0.9 and be judged infeasible
-(measured on the shipped quadruped before this: foot contact 0.40-0.42 at the energy end against 0.4).
-`stand_share=0` gives the walking-only evaluation of earlier versions; explicit `commands` are weighted equally.
+held to d in training on a mix that is 10 % cheap standing could walk at up to d / 0.9 and be judged infeasible.
+`stand_share=0` gives a walking-only evaluation; explicit `commands` are weighted equally.
 
 Fixed horizon, falls absorbing: every env runs exactly H control steps. Once an episode ends early (a fall, a
 rejected action, a physics blow-up) the robot is counted as down for the rest of the horizon and each remaining
