@@ -132,19 +132,6 @@ def test_link_checker_finds_links_and_headings():
 FORBIDDEN = ("/" + "work/", "/" + "home/", ".." + "/shared", "COMOGA" + ".md", "TASKS" + ".md",
              "ARCHITECTURE" + ".md")
 
-# Code files that still cite a file outside the repository; the code refactor removes these citations, and then this
-# set is emptied. Each entry is (path, forbidden string).
-KNOWN_CODE_OFFENDERS = {
-    ("legged_cmorl/algo/aggregators.py", "COMOGA" + ".md"),
-    ("legged_cmorl/algo/comoga.py", "/" + "work/"),
-    ("legged_cmorl/algo/comoga.py", "COMOGA" + ".md"),
-    ("legged_cmorl/algo/comoga_update.py", "COMOGA" + ".md"),
-    ("legged_cmorl/algo/dual_qp.py", "COMOGA" + ".md"),
-    ("legged_cmorl/algo/modules.py", "TASKS" + ".md"),
-    ("legged_cmorl/baselines/__init__.py", "COMOGA" + ".md"),
-    ("legged_cmorl/runner/config.py", "COMOGA" + ".md"),
-    ("tests/test_comoga.py", "COMOGA" + ".md"),
-}
 
 
 def tracked_files() -> list[str]:
@@ -170,15 +157,9 @@ def offences() -> set[tuple[str, str]]:
 
 
 def test_no_tracked_file_names_a_path_outside_the_repository():
-    new = sorted(offences() - KNOWN_CODE_OFFENDERS)
+    new = sorted(offences())
     assert not new, "tracked files naming a machine path or a file outside the repository:\n" + "\n".join(
         f"{path}: {s!r}" for path, s in new)
-
-
-def test_known_code_offenders_are_still_offenders():
-    """An entry that no longer offends is removed from KNOWN_CODE_OFFENDERS, so the set only shrinks."""
-    stale = sorted(KNOWN_CODE_OFFENDERS - offences())
-    assert not stale, "fixed, remove from KNOWN_CODE_OFFENDERS: " + ", ".join(f"{p} ({s!r})" for p, s in stale)
 
 
 def test_no_doc_names_a_known_offender_pattern():
