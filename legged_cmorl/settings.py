@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import types
 import typing
 from collections.abc import Callable
 from dataclasses import asdict, fields
@@ -34,51 +35,89 @@ def _field_type(obj: Any, key: str) -> Any:
     return hints[key]
 
 
-def _coerce(value: Any, kind: Any, name: str) -> Any:
+def coerce(value: Any, kind: Any, name: str, *, text: bool = True) -> Any:
+    """`value` as the type hint `kind` (bool, int, float, str, dict, list[X], tuple[X, ...], tuple[X, Y], X | None),
+    else ConfigError naming `name` and the expected type.
+
+    `text=True` also reads the spellings of a command line (`--set`): "true"/"off", "1.5", JSON lists and objects.
+    `text=False` takes Python values only (env overrides given as keyword arguments): no string stands for a number
+    or a flag, and a bool is never a number."""
     origin = typing.get_origin(kind)
+    args = typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        if value is None:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return coerce(value, inner, name, text=text)
     try:
         if kind is bool:
-            if isinstance(value, str):
+            if isinstance(value, bool):
+                return value
+            if text and isinstance(value, str):
                 if value.lower() in ("1", "true", "yes", "on"):
                     return True
                 if value.lower() in ("0", "false", "no", "off"):
                     return False
-                raise ValueError(value)
-            if isinstance(value, (bool, int)):
+            if text and isinstance(value, int):
                 return bool(value)
             raise ValueError(value)
-        if kind is int:
-            if isinstance(value, bool):
+        if kind in (int, float):
+            if isinstance(value, bool) or (not text and not isinstance(value, (int, float))):
                 raise ValueError(value)
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError(value)
-            return int(value)
-        if kind is float:
-            if isinstance(value, bool):
-                raise ValueError(value)
-            return float(value)
+            if kind is int:
+                if isinstance(value, float) and not value.is_integer():
+                    raise ValueError(value)
+                if not text and not isinstance(value, int):
+                    raise ValueError(value)
+            return kind(value)
         if kind is str:
             if not isinstance(value, str):
                 raise ValueError(value)
             return value
+        if text and isinstance(value, str) and (kind in (dict, list) or origin in (dict, list, tuple)):
+            value = json.loads(value)
         if kind is dict or origin is dict:
-            if isinstance(value, str):
-                value = json.loads(value)
             if not isinstance(value, dict):
                 raise ValueError(value)
             return value
         if kind is list or origin is list:
-            if isinstance(value, str):
-                value = json.loads(value)
             if not isinstance(value, list):
                 raise ValueError(value)
-            (item,) = typing.get_args(kind) or (Any,)
-            return [_coerce(v, item, name) if item is not Any else v for v in value]
+            (item,) = args or (Any,)
+            return [coerce(v, item, name, text=text) if item is not Any else v for v in value]
+        if origin is tuple:
+            if isinstance(value, str) or not isinstance(value, (list, tuple)):
+                raise ValueError(value)
+            items = [args[0]] * len(value) if len(args) == 2 and args[1] is Ellipsis else list(args)
+            if len(items) != len(value):
+                raise ValueError(value)
+            return tuple(coerce(v, item, name, text=text) for v, item in zip(value, items))
     except (ValueError, TypeError, OverflowError, json.JSONDecodeError):
         pass
     else:
         return value
-    raise ConfigError(f"{name}: expected {kind.__name__ if isinstance(kind, type) else kind}, got {value!r}")
+    raise ConfigError(f"{name}: expected {describe(kind)}, got {value!r}")
+
+
+def describe(kind: Any) -> str:
+    """A type hint in words, for error messages ("a number", "true or false", "a [low, high] pair of numbers")."""
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    words = {bool: "true or false", int: "an integer", float: "a number", str: "a string", dict: "a JSON object",
+             list: "a list"}
+    if kind in words:
+        return words[kind]
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join("null" if a is type(None) else describe(a) for a in args)
+    if origin is dict:
+        return "a JSON object"
+    if origin is list or (origin is tuple and len(args) == 2 and args[1] is Ellipsis):
+        plural = {int: "integers", float: "numbers", str: "strings"}
+        return f"a list of {plural[args[0]]}" if args and args[0] in plural else "a JSON list"
+    if origin is tuple:
+        if args == (float, float):
+            return "a [low, high] pair of numbers"
+        return f"a list of {len(args)} values"
+    return str(kind)
 
 
 def _set_field(obj: Any, section: str, key: str, value: Any) -> None:
@@ -86,7 +125,7 @@ def _set_field(obj: Any, section: str, key: str, value: Any) -> None:
     if key not in names:
         valid = ", ".join(f"{section}.{n}" for n in names)
         raise ConfigError(f"unknown config key '{section}.{key}'; valid keys in {section}: {valid}")
-    setattr(obj, key, _coerce(value, _field_type(obj, key), f"{section}.{key}"))
+    setattr(obj, key, coerce(value, _field_type(obj, key), f"{section}.{key}"))
 
 
 def fill_sections(config: Any, data: Any, validate_fn: Callable[[Any], None],

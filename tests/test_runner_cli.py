@@ -91,7 +91,7 @@ def test_bad_input_gets_a_clear_error_and_writes_nothing(tmp_path, capsys):
     assert main(["train", "--run-dir", str(run), "--set", "nonsense=1"]) == 2
     assert "valid keys: run.task" in capsys.readouterr().err
     assert main(["train", "--run-dir", str(run), "--set", "comoga.max_kl=big"]) == 2
-    assert "comoga.max_kl: expected float, got 'big'" in capsys.readouterr().err
+    assert "comoga.max_kl: expected a number, got 'big'" in capsys.readouterr().err
     assert main(["train", "--run-dir", str(run), "--set", "comoga.gamma=1.5"]) == 2
     assert "comoga.gamma: expected a number in (0, 1)" in capsys.readouterr().err
     assert main(["train", "--run-dir", str(run), "--set", "comoga.cost_margin=1"]) == 2

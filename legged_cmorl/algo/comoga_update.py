@@ -258,9 +258,10 @@ class ComogaUpdater:
         """The group's target, with the step halved until its true mean KL from pi_old is within the region.
 
         The region is the quadratic model 1/2 dtheta^T H dtheta <= max_kl; far from theta_old that model can be
-        badly wrong, with true KLs many times the region's and the universal policy jumping with them. TRPO checks the true KL after its step for this reason; here a step whose
-        true KL exceeds `kl_backtrack_ratio * max_kl` is halved, at most `kl_backtrack_steps` times (the last
-        halving is kept even if still over). Returns (target, step, halvings, true KL).
+        badly wrong, with true KLs many times the region's and the universal policy jumping with them. TRPO
+        checks the true KL after its step for this reason; here a step whose true KL exceeds
+        `kl_backtrack_ratio * max_kl` is halved, at most `kl_backtrack_steps` times (the last halving is kept even
+        if still over). Returns (target, step, halvings, true KL).
         """
         c = self.config
         w = group.preference.expand(group.obs_n.shape[0], -1)

@@ -9,11 +9,14 @@ round-trips through `make(task, **config_dict)`, which is how a run folder repro
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import typing
 from dataclasses import dataclass, fields
 from typing import Any
 
 from legged_cmorl.envs.terms import OBJECTIVES
+from legged_cmorl.settings import coerce
 
 
 @dataclass(frozen=True)
@@ -66,78 +69,60 @@ class TaskConfig:
         return max(1, min(n, num_envs))
 
 
+_FIELD_TYPES = typing.get_type_hints(TaskConfig)
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_jsonable(v) for v in value]
     return value
 
 
-_PAIR_FIELDS = {"lin_vel_x", "lin_vel_y", "yaw_rate", "friction_range", "link_mass_scale", "base_mass_add_kg"}
-_OPTIONAL_FLOAT = {"stand_fraction", "resample_s"}
-_FLOAT_FIELDS = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "stand_threshold",
-                 "fall_tilt_deg", "action_clip", "init_joint_noise", "init_vel_noise", "push_interval_s", "push_vel"}
-_BOOL_FIELDS = {"resample_commands", "randomize", "init_random_yaw"}
+# Range rules on top of the field types (the types are checked by `legged_cmorl.settings.coerce`).
 _SIGNED = {"base_mass_add_kg", "lin_vel_x", "lin_vel_y", "yaw_rate"}  # may be negative
 _POSITIVE = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "action_clip", "resample_s"}
+_POSITIVE_PAIRS = {"friction_range", "link_mass_scale"}
 
 
-def _check_float(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{key}: expected a number, got {value!r}")
-    value = float(value)
-    if value != value or value in (float("inf"), float("-inf")):
+def _check_number(key: str, value: float) -> None:
+    if not math.isfinite(value):
         raise ValueError(f"{key}: expected a finite number, got {value!r}")
     if key in _POSITIVE and value <= 0:
         raise ValueError(f"{key}: expected a positive number, got {value!r}")
     if key not in _POSITIVE and key not in _SIGNED and value < 0:
         raise ValueError(f"{key}: expected a non-negative number, got {value!r}")
-    return value
 
 
 def _coerce(key: str, value: Any) -> Any:
-    if key == "robot":
-        if not isinstance(value, str) or not value:
-            raise ValueError(f"robot: expected a robot name or folder path, got {value!r}")
-        return value
+    """`value` for the field `key`: its declared type (no strings for numbers or flags), then its range."""
+    if key == "objectives" and isinstance(value, str):
+        raise ValueError(f"objectives: expected a non-empty list of names from {sorted(OBJECTIVES)}, got {value!r}")
+    value = coerce(value, _FIELD_TYPES[key], key, text=False)
+    if key == "robot" and not value:
+        raise ValueError("robot: expected a robot name or folder path, got ''")
     if key == "objectives":
-        if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
-            raise ValueError(f"objectives: expected a non-empty list of names from {sorted(OBJECTIVES)}, "
-                             f"got {value!r}")
+        if not value:
+            raise ValueError(f"objectives: expected a non-empty list of names from {sorted(OBJECTIVES)}, got []")
         for name in value:
             if name not in OBJECTIVES:
                 raise ValueError(f"objectives: unknown objective {name!r}; known: {sorted(OBJECTIVES)}")
         if len(set(value)) != len(value):
             raise ValueError(f"objectives: expected distinct names, got {list(value)}")
-        return tuple(value)
-    if key in _BOOL_FIELDS:
-        if not isinstance(value, bool):
-            raise ValueError(f"{key}: expected true or false, got {value!r}")
-        return value
-    if key == "num_threads":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
-        return value
-    if key in _PAIR_FIELDS:
-        if value is None and key in ("lin_vel_x", "lin_vel_y", "yaw_rate"):
-            return None
-        if isinstance(value, str) or not isinstance(value, (list, tuple)) or len(value) != 2:
-            raise ValueError(f"{key}: expected a [low, high] pair of numbers, got {value!r}")
-        low, high = (_check_float(key, v) for v in value)
-        if low > high:
-            raise ValueError(f"{key}: expected low <= high, got {[low, high]}")
-        if key in ("friction_range", "link_mass_scale") and low <= 0:
-            raise ValueError(f"{key}: expected positive values, got {[low, high]}")
-        return (low, high)
-    if key in _OPTIONAL_FLOAT:
-        if value is None:
-            return None
-        value = _check_float(key, value)
+    if key == "num_threads" and value < 0:
+        raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
+    if isinstance(value, float):
+        _check_number(key, value)
         if key == "stand_fraction" and value > 1:
             raise ValueError(f"stand_fraction: expected a share in [0, 1], got {value}")
-        return value
-    if key in _FLOAT_FIELDS:
-        return _check_float(key, value)
-    raise AssertionError(f"no validator for config field {key}")  # a new field was added without one
+    if isinstance(value, tuple) and key != "objectives":
+        for v in value:
+            _check_number(key, v)
+        low, high = value
+        if low > high:
+            raise ValueError(f"{key}: expected low <= high, got {[low, high]}")
+        if key in _POSITIVE_PAIRS and low <= 0:
+            raise ValueError(f"{key}: expected positive values, got {[low, high]}")
+    return value
 
 
 def apply_overrides(base: TaskConfig, overrides: dict[str, Any], task: str) -> TaskConfig:
