@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 
 from legged_cmorl.algo.modules import NetworkConfig, build_actor
-from legged_cmorl.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from legged_cmorl.checkpoint import env_record, make_payload, save_checkpoint
 
 
 def write_untrained_run(run_dir: str | os.PathLike, task: str = "quadruped", seed: int = 0,
@@ -26,12 +26,8 @@ def write_untrained_run(run_dir: str | os.PathLike, task: str = "quadruped", see
     with torch.no_grad():
         actor.mean_net[-1].weight.mul_(output_gain)
     run_dir = Path(run_dir)
-    save_checkpoint(run_dir / "checkpoints" / "latest.pt", {
-        "format": CHECKPOINT_FORMAT, "run_id": run_dir.name, "iteration": 0, "algo": "untrained", "task": task,
-        "task_overrides": dict(task_overrides), "obs_dim": env.obs_dim,
-        "action_dim": env.action_dim, "num_objectives": env.num_objectives,
-        "num_constraints": env.num_constraints, "objective_names": list(env.objective_names),
-        "constraint_names": list(env.constraint_names), "network": config.to_dict(), "actor": actor.state_dict(),
-    })
+    payload = make_payload(run_id=run_dir.name, iteration=0, algo="untrained", **env_record(env),
+                           network=config.to_dict(), actor=actor.state_dict())
+    save_checkpoint(run_dir / "checkpoints" / "latest.pt", payload)
     env.close()
     return run_dir
