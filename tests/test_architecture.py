@@ -42,14 +42,17 @@ def test_ruff_finds_nothing():
 
 def test_every_algorithm_is_registered_once_with_its_trainer():
     names = algorithm_names()
-    assert names[0] == "comoga" and set(names) == {"comoga", "ls", "lag", "cagrad-lag", "ppo-lag"}
-    assert algorithm_names("rsl_rl") == ("ppo-lag",)
+    assert names[0] == "comoga" and set(names) >= {"comoga", "ls", "lag", "cagrad-lag", "ppo-lag"}
+    assert "ppo-lag" in algorithm_names("rsl_rl") and "comoga" in algorithm_names("universal")
     for name in names:
         config = make_config([f"run.algo={name}"])
         assert config.run.algo == name
         assert isinstance(config, PpoLagConfig if get_algorithm(name).trainer == "rsl_rl" else TrainConfig)
     with pytest.raises(ConfigError, match="unknown algorithm 'nope'; expected one of comoga"):
         make_config(["run.algo=nope"])
+    from legged_cmorl.runner.cli import algorithms_help
+
+    assert all(f"{name}: {get_algorithm(name).summary}" in algorithms_help() for name in names)  # --algo's help
     with pytest.raises(ValueError, match="step_rule"):
         Algorithm("broken", "a universal algorithm without a step rule", trainer="universal")
 

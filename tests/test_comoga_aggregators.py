@@ -113,8 +113,8 @@ def test_cagrad_c0_is_the_natural_lagrangian_step_and_skips_zero_weights():
 
 
 def test_rules_registry_and_multiplier_validation():
-    assert algorithm_names("universal") == ("comoga", "cagrad-lag", "lag", "ls")
-    assert [get_algorithm(n).lagrangian for n in algorithm_names("universal")] == [False, True, True, False]
+    assert set(algorithm_names("universal")) >= {"comoga", "cagrad-lag", "lag", "ls"}
+    assert [get_algorithm(n).lagrangian for n in ("comoga", "cagrad-lag", "lag", "ls")] == [False, True, True, False]
     h, g, b, w, _ = problem(7)
     with pytest.raises(ValueError, match="multipliers"):
         lag_step(*args(h, g, b, np.zeros(2), w), multipliers=[1.0])

@@ -236,5 +236,5 @@ def _rule(settings: Any, multipliers: torch.Tensor) -> Any:
     return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary)
 
 
-ALGORITHMS = (Algorithm("comoga", "CoMOGA: conflict-averse aggregation under linearised cost constraints (default)",
+ALGORITHMS = (Algorithm("comoga", "CoMOGA: conflict-averse aggregation under linearised cost constraints",
                         trainer="universal", step_rule=_rule),)

@@ -16,12 +16,10 @@ from legged_cmorl.runner.config import ConfigError, PpoLagConfig, TrainConfig, m
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
-    parser.add_argument("--algo", default=None,
-                        help="the algorithm (legged_cmorl.algo.registry): comoga (default), ls, lag, cagrad-lag "
-                             "(the universal trainer) or ppo-lag (rsl_rl's runner)")
+    parser.add_argument("--algo", default=None, help="the algorithm, default comoga: " + algorithms_help())
     parser.add_argument("--iterations", type=int_in_range(0), default=None,
-                        help="total training iterations (also on --resume); default the task's (350; the biped 500, "
-                             "legged_cmorl/runner/task_defaults.py)")
+                        help="total training iterations (also on --resume); default the task's (350; the biped 500: "
+                             "its declaration in legged_cmorl/envs/tasks.py)")
     parser.add_argument("--num-envs", type=int_in_range(1), default=None, help="parallel environments")
     parser.add_argument("--seed", type=seed, default=None, help="random seed, in [0, 2^32 - 1]")
     parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")
@@ -30,6 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --set comoga.max_kl=0.02 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def algorithms_help() -> str:
+    """Every registered algorithm with its one-line summary (`legged_cmorl.algo.registry`)."""
+    from legged_cmorl.algo.registry import algorithm_names, get_algorithm
+
+    return "; ".join(f"{name}: {get_algorithm(name).summary}" for name in algorithm_names())
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
