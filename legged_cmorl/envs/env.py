@@ -4,7 +4,8 @@ The env is a thin coordinator: `BatchPhysics` steps MuJoCo for all envs in one C
 (`envs.tasks`, registered in `terms`) compute objectives, costs and references as numpy functions of batched
 state, in the declared order, and `ObservationBuilder` makes the observation. Nothing in
 `step` loops over envs in Python. All randomness comes from one numpy Generator seeded at construction (or by
-`reset(seed=...)`), consumed in the same order on every run, and the physics batch is bit-identical at any thread
+`reset(seed=...)`), consumed in the same order on every run (or, with `env_index_offset`, one Generator per env
+seeded from (seed, offset + env index): `envs.streams`), and the physics batch is bit-identical at any thread
 count, so a seed fixes every episode. `state_dict()` / `load_state_dict()` carry everything that decides the
 future steps, so a training run resumes bit-exactly.
 """
@@ -19,6 +20,7 @@ from legged_cmorl.envs import terms
 from legged_cmorl.envs.config import TaskConfig
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
 from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
+from legged_cmorl.envs.streams import make_streams
 from legged_cmorl.envs.tasks import TaskSpec
 from legged_cmorl.robots.spec import RobotSpec
 
@@ -39,7 +41,10 @@ def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
 class LocomotionEnv:
     """See docs/contracts.md ("Batched env") and docs/tasks.md for the definitions of every term."""
 
-    def __init__(self, spec: TaskSpec, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0):
+    def __init__(self, spec: TaskSpec, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0,
+                 env_index_offset: int | None = None):
+        """`env_index_offset` None: one random stream for the batch; an int: env i draws from its own stream,
+        seeded from (seed, env_index_offset + i), so a batch split across processes steps as one (`envs.streams`)."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
         self.task_spec = spec
@@ -106,11 +111,18 @@ class LocomotionEnv:
         self._last_action = np.zeros((B, self.action_dim))
         self._all = np.arange(B)
         self._seed = seed
-        self.rng = np.random.default_rng(seed)
+        self.streams = make_streams(seed, self.num_envs, env_index_offset)
         # Until reset(): every env in the un-noised initial pose, so state access works before the first episode.
         self.physics.reset(self._all.astype(np.int32), np.tile(self._qpos0, (B, 1)), np.zeros((B, m.nv)),
                            np.tile(self.default_pose, (B, 1)))
         self._needs_reset = True
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The batch's one Generator (the default streams; per-env streams keep theirs in `streams.rngs`)."""
+        if self.streams.per_env:
+            raise AttributeError("rng: this env draws from per-env streams (env.streams.rngs)")
+        return self.streams.rng
 
     # -- contract attributes ----------------------------------------------------------------------------------
     @property
@@ -170,10 +182,9 @@ class LocomotionEnv:
 
     # -- commands ---------------------------------------------------------------------------------------------
     def _sample_commands(self, ids: np.ndarray) -> None:
-        n = len(ids)
         low, high = self._cmd_ranges[:, 0], self._cmd_ranges[:, 1]
-        cmd = low + (high - low) * self.rng.random((n, 3))
-        stand = self.rng.random(n) < self._stand_fraction
+        cmd = low + (high - low) * self.streams.random(ids, (3,))
+        stand = self.streams.random(ids) < self._stand_fraction
         cmd[stand] = 0.0
         # Commands too small to walk meaningfully become exact stand commands (all-stance reference).
         cmd[self.is_stand_command(cmd)] = 0.0
@@ -211,7 +222,7 @@ class LocomotionEnv:
         """Reset every env (re-seeding the generator if `seed` is given); returns obs [B, obs_dim]."""
         if seed is not None:
             self._seed = int(seed)
-            self.rng = np.random.default_rng(self._seed)
+            self.streams = self.streams.reseeded(self._seed)
         self._reset_envs(self._all, new_commands=True)
         self._needs_reset = False
         return self.observe()
@@ -220,17 +231,17 @@ class LocomotionEnv:
         n = len(ids)
         if n == 0:
             return
-        cfg, rng = self.config, self.rng
+        cfg, rng = self.config, self.streams
         qpos = np.tile(self._qpos0, (n, 1))
         qvel = np.zeros((n, self.model.nv))
         if cfg.randomize:
-            noise = rng.uniform(-cfg.init_joint_noise, cfg.init_joint_noise, (n, self.action_dim))
+            noise = rng.uniform(ids, -cfg.init_joint_noise, cfg.init_joint_noise, (self.action_dim,))
             joints = self.default_pose + noise
             lo, hi = self._jnt_range[:, 0], self._jnt_range[:, 1]
             qpos[:, self._qadr] = np.where(self._jnt_limited, np.clip(joints, lo, hi), joints)
-            qvel[:, 0:6] = rng.uniform(-cfg.init_vel_noise, cfg.init_vel_noise, (n, 6))
+            qvel[:, 0:6] = rng.uniform(ids, -cfg.init_vel_noise, cfg.init_vel_noise, (6,))
             if cfg.init_random_yaw:
-                qpos[:, 3:7] = _yaw_quat(rng.uniform(-np.pi, np.pi, n))
+                qpos[:, 3:7] = _yaw_quat(rng.uniform(ids, -np.pi, np.pi))
             self._randomize_model(ids)
         ctrl = np.tile(self.default_pose, (n, 1))
         self.physics.reset(ids.astype(np.int32), qpos, qvel, ctrl)
@@ -240,14 +251,14 @@ class LocomotionEnv:
             self._sample_commands(ids)
 
     def _randomize_model(self, ids: np.ndarray) -> None:
-        cfg, rng, n = self.config, self.rng, len(ids)
+        cfg, rng = self.config, self.streams
         ids32 = ids.astype(np.int32)
-        mu = rng.uniform(*cfg.friction_range, n)
+        mu = rng.uniform(ids, *cfg.friction_range)
         self.physics.set_geom_friction(ids32, self._foot_geoms, mu)
-        scale = rng.uniform(*cfg.link_mass_scale, (n, len(self._robot_bodies)))
+        scale = rng.uniform(ids, *cfg.link_mass_scale, (len(self._robot_bodies),))
         mass = self._nominal_mass * scale
         base_col = int(np.flatnonzero(self._robot_bodies == self._base_body)[0])
-        added = rng.uniform(*cfg.base_mass_add_kg, n)
+        added = rng.uniform(ids, *cfg.base_mass_add_kg)
         mass[:, base_col] = np.maximum(mass[:, base_col] + added, 0.1 * self._nominal_mass[base_col])
         ratio = mass / self._nominal_mass
         inertia = self._nominal_inertia[None] * ratio[:, :, None]  # uniform density change: inertia ~ mass
@@ -325,7 +336,7 @@ class LocomotionEnv:
         due = (self.episode_step > 0) & (self.episode_step % self._push_steps == 0)
         if due.any():
             ids = np.flatnonzero(due)
-            kick = self.rng.uniform(-self.config.push_vel, self.config.push_vel, (len(ids), 2))
+            kick = self.streams.uniform(ids, -self.config.push_vel, self.config.push_vel, (2,))
             self.physics.qvel[ids, 0:2] += kick
 
     # -- exact resume -----------------------------------------------------------------------------------------
@@ -343,7 +354,7 @@ class LocomotionEnv:
             "num_envs": self.num_envs,
             "config": self.config.to_dict(),
             "seed": self._seed,
-            "rng": self.rng.bit_generator.state,
+            "rng": self.streams.state(),
             "needs_reset": self._needs_reset,
             "episode_step": self.episode_step.copy(),
             "commands": self._commands.copy(),
@@ -372,12 +383,7 @@ class LocomotionEnv:
             if key not in _NO_EFFECT and mine.get(key) != theirs.get(key):
                 raise ValueError(f"env_state.config.{key}: expected {mine.get(key)!r} (this env), "
                                  f"got {theirs.get(key)!r}")
-        rng = np.random.Generator(type(self.rng.bit_generator)())
-        try:
-            rng.bit_generator.state = state["rng"]
-        except (TypeError, ValueError, KeyError) as exc:
-            raise ValueError(f"env_state.rng: expected a {type(self.rng.bit_generator).__name__} state "
-                             f"(Generator.bit_generator.state), got {state['rng']!r}: {exc}") from exc
+        streams = self.streams.restored(state["rng"], "env_state.rng")
         if not isinstance(state["needs_reset"], (bool, np.bool_)):
             raise ValueError(f"env_state.needs_reset: expected true or false, got {state['needs_reset']!r}")
         if isinstance(state["seed"], bool) or not isinstance(state["seed"], (int, np.integer)):
@@ -392,7 +398,7 @@ class LocomotionEnv:
             raise ValueError("env_state.commands / last_action: expected finite values")
 
         self.physics.load_state_dict(state["physics"], "env_state.physics")
-        self.rng = rng
+        self.streams = streams
         self._seed = int(state["seed"])
         self._needs_reset = bool(state["needs_reset"])
         self.episode_step[:] = steps  # in place: wrappers may hold these arrays
