@@ -19,6 +19,10 @@ Choices the paper leaves open, made here **[ours]**:
 - Objective advantages are standardised per objective and per group (a shared std would break scale invariance).
 - The Fisher-vector product (`legged_cmorl.algo.fisher`, closed form for the Gaussian actor) runs on a random
   `fisher_fraction` of the group's states (TRPO-style subsampling); gradients use every state.
+
+Every batch statistic goes through a `algo.reduce.Reducer`, and every random subset (the Fisher's states, the
+minibatches) is drawn over *global* sample indices, so data-parallel ranks that each hold a block of the envs compute
+what one process holding all of them would (`AllReduce`); in one process (`Reducer`) nothing changes.
 """
 
 from __future__ import annotations
@@ -33,9 +37,9 @@ import torch
 from torch import nn
 
 from legged_cmorl.algo.comoga_config import ComogaConfig
-from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.gae import gae
 from legged_cmorl.algo.modules import UniversalActor
+from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.algo.registry import get_algorithm
 from legged_cmorl.algo.storage import Rollout, bootstrap_values
 
@@ -55,6 +59,32 @@ class GroupData:
     mean_costs: torch.Tensor  # [M] per step
     cost_value: torch.Tensor  # [M] J_C estimate (discounted): mean cost lambda-return of the group
     mean_objectives: torch.Tensor  # [N] per step
+    # each sample's position [S] among the group's samples on every rank, and their number (default: one process)
+    index: torch.Tensor | None = None
+    count: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.count is None:
+            self.count = int(self.obs.shape[0])
+        if self.index is None:
+            self.index = torch.arange(self.obs.shape[0])
+
+
+def local_positions(index: torch.Tensor, count: int, chosen: torch.Tensor) -> torch.Tensor:
+    """Rows of this rank's samples among `chosen` global positions (in `chosen`'s order); `index` [S] gives each
+    local row's global position out of `count`. In one process `index` is arange(count) and this is `chosen`."""
+    inverse = torch.full((count,), -1, dtype=torch.long)
+    inverse[index] = torch.arange(index.shape[0])
+    rows = inverse[chosen]
+    return rows[rows >= 0]
+
+
+def sample_index(steps: int, part: slice, group: slice) -> torch.Tensor:
+    """Global positions of the samples [steps, part] (flattened time-major) among those of `group` [steps, group]:
+    `part` is this rank's share of the group's global envs."""
+    width = group.stop - group.start
+    envs = torch.arange(part.start, part.stop) - group.start
+    return (torch.arange(steps)[:, None] * width + envs[None, :]).reshape(-1)
 
 
 @dataclass
@@ -110,18 +140,20 @@ class ValueScale:
     def value(self, critic: nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         return lambda obs_n, w: self.mean + self.std * critic(obs_n, w)
 
-    def initialise(self, per_step: torch.Tensor, gamma: float) -> None:
+    def initialise(self, per_step: torch.Tensor, gamma: float, reducer: Reducer | None = None) -> None:
+        reducer = reducer or Reducer()
         flat = per_step.reshape(-1, per_step.shape[-1])
-        self.mean = flat.mean(0) / (1.0 - gamma)
-        self.std = (flat.std(0) / (1.0 - gamma)).clamp_min(1e-2)
+        self.mean = reducer.mean(flat) / (1.0 - gamma)
+        self.std = (reducer.std(flat) / (1.0 - gamma)).clamp_min(1e-2)
         self.initialised = True
 
     @torch.no_grad()
-    def track(self, returns: torch.Tensor, critic: nn.Module) -> None:
+    def track(self, returns: torch.Tensor, critic: nn.Module, reducer: Reducer | None = None) -> None:
         """Move the statistics towards `returns` [..., heads]; `critic.output_layers()` names the layers to rescale."""
+        reducer = reducer or Reducer()
         flat = returns.reshape(-1, returns.shape[-1])
-        new_mean = (1 - self.rate) * self.mean + self.rate * flat.mean(0)
-        new_std = ((1 - self.rate) * self.std + self.rate * flat.std(0)).clamp_min(1e-2)
+        new_mean = (1 - self.rate) * self.mean + self.rate * reducer.mean(flat)
+        new_std = ((1 - self.rate) * self.std + self.rate * reducer.std(flat)).clamp_min(1e-2)
         for last, heads in critic.output_layers():
             old_s, old_m, new_s, new_m = self.std[heads], self.mean[heads], new_std[heads], new_mean[heads]
             last.weight.mul_((old_s / new_s)[:, None])
@@ -144,8 +176,11 @@ class ComogaUpdater:
 
     def __init__(self, actor: UniversalActor, critic: nn.Module, config: ComogaConfig, thresholds: np.ndarray,
                  generator: torch.Generator, aggregate_fn: AggregateFn | None = None,
-                 objective_floor: np.ndarray | None = None, algo: str = "comoga") -> None:
-        """`critic(obs_n, w)` gives [..., N + M] normalised values, objectives first (`modules.build_critic`)."""
+                 objective_floor: np.ndarray | None = None, algo: str = "comoga",
+                 reducer: Reducer | None = None) -> None:
+        """`critic(obs_n, w)` gives [..., N + M] normalised values, objectives first (`modules.build_critic`);
+        `reducer` sums the statistics over data-parallel ranks (default: one process)."""
+        self.reducer = reducer or Reducer()
         self.actor, self.critic = actor, critic
         self.config = config
         self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
@@ -185,7 +220,8 @@ class ComogaUpdater:
         c = self.config
         n = self.actor.num_objectives
         if not self.value_scale.initialised:
-            self.value_scale.initialise(torch.cat([rollout.objectives, rollout.costs], dim=-1), c.gamma)
+            self.value_scale.initialise(torch.cat([rollout.objectives, rollout.costs], dim=-1), c.gamma,
+                                        self.reducer)
         values, next_values = bootstrap_values(self.value_scale.value(self.critic), self.actor.normalize, rollout)
         v_r, v_c, nv_r, nv_c = values[..., :n], values[..., n:], next_values[..., :n], next_values[..., n:]
         adv_r, ret_r = gae(rollout.objectives, v_r, nv_r, rollout.terminated, rollout.truncated, c.gamma, c.lam,
@@ -194,48 +230,58 @@ class ComogaUpdater:
                            self.terminal_cost_values[: rollout.costs.shape[-1]])
         return {"adv_r": adv_r, "ret_r": ret_r, "adv_c": adv_c, "ret_c": ret_c, "v_r": v_r, "v_c": v_c}
 
-    def group_data(self, rollout: Rollout, adv: dict[str, torch.Tensor], part: slice,
+    def group_data(self, rollout: Rollout, adv: dict[str, torch.Tensor], group: slice,
                    preference: torch.Tensor) -> GroupData:
-        steps = rollout.num_steps
+        """The samples of the group of global envs `group` that this rank holds, with the group's statistics."""
+        steps, red = rollout.num_steps, self.reducer
+        offset = red.env_offset(rollout.num_envs)
+        start = min(max(group.start, offset), offset + rollout.num_envs)
+        stop = max(min(group.stop, offset + rollout.num_envs), start)
+        part = slice(start - offset, stop - offset)
         with torch.no_grad():
             obs = rollout.obs[:steps, part].reshape(-1, rollout.obs.shape[-1])
             obs_n = self.actor.normalize(obs)
         obj_adv = adv["adv_r"][:, part].reshape(-1, adv["adv_r"].shape[-1])
-        obj_adv = (obj_adv - obj_adv.mean(0)) / (obj_adv.std(0) + 1e-8)
+        obj_adv = (obj_adv - red.mean(obj_adv)) / (red.std(obj_adv) + 1e-8)
         cost_adv = adv["adv_c"][:, part].reshape(-1, adv["adv_c"].shape[-1])
-        cost_adv = cost_adv - cost_adv.mean(0)
+        cost_adv = cost_adv - red.mean(cost_adv)
         return GroupData(
             preference=preference, obs=obs, obs_n=obs_n,
             actions=rollout.actions[:, part].reshape(-1, rollout.actions.shape[-1]),
             obj_adv=obj_adv, cost_adv=cost_adv,
-            mean_costs=rollout.costs[:, part].reshape(-1, rollout.costs.shape[-1]).mean(0),
-            cost_value=adv["ret_c"][:, part].reshape(-1, adv["ret_c"].shape[-1]).mean(0),
-            mean_objectives=rollout.objectives[:, part].reshape(-1, rollout.objectives.shape[-1]).mean(0),
+            mean_costs=red.mean(rollout.costs[:, part].reshape(-1, rollout.costs.shape[-1])),
+            cost_value=red.mean(adv["ret_c"][:, part].reshape(-1, adv["ret_c"].shape[-1])),
+            mean_objectives=red.mean(rollout.objectives[:, part].reshape(-1, rollout.objectives.shape[-1])),
+            index=sample_index(steps, slice(start, stop), group), count=steps * (group.stop - group.start),
         )
 
     def policy_gradients(self, group: GroupData) -> tuple[torch.Tensor, torch.Tensor]:
         """g [N, D] = grad E[A_i log pi] and b [M, D] = grad E[A_Ck log pi] / (1 - gamma), at theta_old."""
         params = flat_params(self.actor)
+        n = group.obj_adv.shape[1]
+        if group.obs_n.shape[0] == 0:  # a rank that holds none of the group's envs adds nothing
+            flat = self.reducer.sum_(torch.zeros(n + group.cost_adv.shape[1], sum(p.numel() for p in params)))
+            return flat[:n], flat[n:]
         w = group.preference.expand(group.obs_n.shape[0], -1)
         with torch.enable_grad():
             mean = self.actor.mean_from_normalized(group.obs_n, w)
             dist = torch.distributions.Normal(mean, self.actor.log_std.exp().expand_as(mean))
             log_prob = dist.log_prob(group.actions).sum(-1)
             weights = torch.cat([group.obj_adv, group.cost_adv / (1.0 - self.config.gamma)], dim=1)
-            grads = torch.autograd.grad(log_prob, params, grad_outputs=(weights / log_prob.shape[0]).T.contiguous(),
+            grads = torch.autograd.grad(log_prob, params, grad_outputs=(weights / group.count).T.contiguous(),
                                         is_grads_batched=True)
-        flat = torch.cat([g.reshape(g.shape[0], -1) for g in grads], dim=1)
-        n = group.obj_adv.shape[1]
+        flat = self.reducer.sum_(torch.cat([g.reshape(g.shape[0], -1) for g in grads], dim=1))
         return flat[:n], flat[n:]
 
-    def fisher_states(self, group: GroupData) -> torch.Tensor:
-        """Raw observations for the Fisher (the FVP's actor normalises them itself)."""
-        count = group.obs.shape[0]
+    def fisher_states(self, group: GroupData) -> tuple[torch.Tensor, int]:
+        """This rank's raw observations for the Fisher (the FVP's actor normalises them itself), drawn over the
+        group's global samples, and how many were drawn on every rank."""
+        count = group.count
         keep = max(1, int(round(self.config.fisher_fraction * count)))
         if keep >= count:
-            return group.obs
+            return group.obs, count
         idx = torch.randperm(count, generator=self.generator)[:keep]
-        return group.obs[idx]
+        return group.obs[local_positions(group.index, count, idx)], keep
 
     @torch.no_grad()
     def target(self, group: GroupData, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -271,7 +317,7 @@ class ComogaUpdater:
         shrinks = 0
         while True:
             mean, log_std = self.target(group, step)
-            kl = float(gaussian_kl(old_mean, old_log_std, mean, log_std).mean())
+            kl = float(self.reducer.mean(gaussian_kl(old_mean, old_log_std, mean, log_std)))
             if kl <= limit or shrinks >= c.kl_backtrack_steps or not np.isfinite(kl):
                 return (mean, log_std), step, shrinks, kl
             step = 0.5 * step
@@ -285,22 +331,27 @@ class ComogaUpdater:
             obs_n = self.actor.normalize(rollout.obs[:steps].reshape(steps * envs, -1))
         w = rollout.preferences.repeat(steps, 1)
         returns = torch.cat([adv["ret_r"], adv["ret_c"]], dim=-1)
-        self.value_scale.track(returns, self.critic)
+        red = self.reducer
+        self.value_scale.track(returns, self.critic, red)
         target = self.value_scale.normalise(returns.reshape(steps * envs, -1))
         params = list(self.critic.parameters())
-        total = steps * envs
+        total_envs = envs * red.world_size
+        total = steps * total_envs
+        index = sample_index(steps, slice(red.env_offset(envs), red.env_offset(envs) + envs), slice(0, total_envs))
         losses = []
         for _ in range(c.critic_epochs):
             perm = torch.randperm(total, generator=self.generator)
-            for idx in perm.chunk(c.critic_minibatches):
-                loss = (self.critic(obs_n[idx], w[idx]) - target[idx]).square().mean(0).sum()
+            for chosen in perm.chunk(c.critic_minibatches):
+                idx = local_positions(index, total, chosen)
+                loss = red.batch_mean((self.critic(obs_n[idx], w[idx]) - target[idx]).square(), len(chosen)).sum()
                 self.critic_optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                loss_value = red.sum_grads(params, loss)
                 nn.utils.clip_grad_norm_(params, c.max_grad_norm)
                 self.critic_optimizer.step()
-                losses.append(float(loss.detach()))
+                losses.append(loss_value)
         with torch.no_grad():
-            ev = 1 - (self.critic(obs_n, w) - target).var(0) / target.var(0).clamp_min(1e-8)
+            ev = 1 - red.var(self.critic(obs_n, w) - target) / red.var(target).clamp_min(1e-8)
         n = self.actor.num_objectives
         out = {"critic_loss": float(np.mean(losses)) if losses else float("nan")}
         for i, value in enumerate(ev[:n].tolist()):
@@ -338,15 +389,18 @@ class ComogaUpdater:
                     self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
         t_mean = torch.cat([t[0] for t in targets])
         t_log_std = torch.cat([t[1] for t in targets])
-        total = obs_n.shape[0]
+        red = self.reducer
+        starts = np.cumsum([0] + [g.count for g in groups])
+        index = torch.cat([g.index + int(start) for g, start in zip(groups, starts)])
+        total = int(starts[-1])
 
-        def kl_to_targets(idx: torch.Tensor | slice) -> torch.Tensor:
+        def kls(idx: torch.Tensor | slice) -> torch.Tensor:
             mean = self.actor.mean_from_normalized(obs_n[idx], w[idx])
             log_std = self.actor.log_std if c.distill_log_std else self.actor.log_std.detach()
-            return gaussian_kl(t_mean[idx], t_log_std[idx], mean, log_std.expand_as(mean)).mean()
+            return gaussian_kl(t_mean[idx], t_log_std[idx], mean, log_std.expand_as(mean))
 
         with torch.no_grad():
-            kl_before = float(kl_to_targets(slice(None)))
+            kl_before = float(red.mean(kls(slice(None))))
         params = flat_params(self.actor)
         # Groups that share one preference have nothing to reconcile: the mean step is the fit (in the quadratic
         # model), and Adam would only add its own noise.
@@ -354,20 +408,21 @@ class ComogaUpdater:
         one_preference = bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
         for _ in range(0 if one_preference else c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
-            for idx in perm.chunk(c.distill_minibatches):
-                loss = kl_to_targets(idx)
+            for chosen in perm.chunk(c.distill_minibatches):
+                loss = red.batch_mean(kls(local_positions(index, total, chosen)), len(chosen))
                 self.actor_optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                red.sum_grads(params, loss)
                 nn.utils.clip_grad_norm_(params, c.max_grad_norm)
                 self.actor_optimizer.step()
                 with torch.no_grad():
                     self.actor.log_std.clamp_(min=float(np.log(c.min_std)))
         with torch.no_grad():
             self.actor.log_std.clamp_(min=float(np.log(c.min_std)))  # also when no Adam step ran
-            kl_after = float(kl_to_targets(slice(None)))
+            kl_after = float(red.mean(kls(slice(None))))
             mean = self.actor.mean_from_normalized(obs_n, w)
-            kl_old_new = float(gaussian_kl(old_mean, old_log_std.expand_as(mean), mean,
-                                           self.actor.log_std.expand_as(mean)).mean())
+            kl_old_new = float(red.mean(gaussian_kl(old_mean, old_log_std.expand_as(mean), mean,
+                                                    self.actor.log_std.expand_as(mean))))
         return {"distill_kl_before": kl_before, "distill_kl_after": kl_after, "kl_old_new": kl_old_new,
                 "policy_std": float(self.actor.log_std.detach().exp().mean())}
 
@@ -389,7 +444,8 @@ class ComogaUpdater:
             g, b = self.policy_gradients(group)
             tm.gradients += time.perf_counter() - t0
             t0 = time.perf_counter()
-            fvp = make_fisher_vp(self.actor, self.fisher_states(group), group.preference)
+            states, count = self.fisher_states(group)
+            fvp = self.reducer.fisher_vp(self.actor, states, count, group.preference)
             margins = group.cost_value - self.thresholds / (1.0 - c.gamma)
             res = aggregate(g, b, margins, group.preference, fvp, max_kl=c.max_kl, cg_iters=c.cg_iters,
                             damping=c.damping)
@@ -433,7 +489,7 @@ class ComogaUpdater:
                 m[f"step/{key}_max"] = float(np.max(vals))
         m["trust_region"] = c.max_kl
         if self.algorithm.lagrangian:  # after this update's steps: the new value applies from the next one
-            excess = rollout.costs.reshape(-1, rollout.costs.shape[-1]).mean(0) - self.thresholds
+            excess = self.reducer.mean(rollout.costs.reshape(-1, rollout.costs.shape[-1])) - self.thresholds
             self.multipliers = (self.multipliers + c.multiplier_lr * excess).clamp_min(0.0)
             for k, value in enumerate(self.multipliers.tolist()):
                 m[f"multipliers/{k}"] = value

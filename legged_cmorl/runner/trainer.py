@@ -4,6 +4,11 @@
 current observation), so `state_dict()` / `load_state_dict()` make resume exact: an interrupted and resumed run
 produces bit-identical parameters to an uninterrupted one when the env offers `state_dict()` (docs/training.md,
 "Resume").
+
+Under data-parallel training each rank runs a `Trainer` on its block of the global envs (`env.num_envs` per rank,
+rank r holding [r B, (r + 1) B)) with the same seeds; the `Reducer` sums the update's statistics over the ranks and
+the action noise is drawn for the global batch, so every rank takes the same step (docs/training.md, "Distributed
+training").
 """
 
 from __future__ import annotations
@@ -17,10 +22,14 @@ import torch
 
 from legged_cmorl.algo.comoga_update import AggregateFn, ComogaUpdater, group_slices
 from legged_cmorl.algo.modules import build_actor, build_critic
+from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CheckpointError, make_payload
 from legged_cmorl.policy import validate_preference
 from legged_cmorl.runner.config import TrainConfig, training_thresholds
+
+# The parts of the trainer's state that differ between data-parallel ranks (each rank's envs and their episodes)
+RANK_LOCAL_STATE = ("env_state", "obs", "episode_length", "episode_objectives", "recent_lengths", "recent_returns")
 
 
 def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives: int, method: str,
@@ -41,8 +50,11 @@ def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives
 class Trainer:
     """CoMOGA on one batched env. Call `train_iteration()` repeatedly; each returns that iteration's metrics."""
 
-    def __init__(self, config: TrainConfig, env: Any, aggregate_fn: AggregateFn | None = None) -> None:
+    def __init__(self, config: TrainConfig, env: Any, aggregate_fn: AggregateFn | None = None,
+                 reducer: Reducer | None = None) -> None:
+        """`reducer`: the data-parallel ranks' reductions (default one process, `algo.reduce`)."""
         self.config, self.env = config, env
+        self.reducer = reducer or Reducer()
         run, c = config.run, config.comoga
         if env.num_envs != run.num_envs:
             raise ValueError(f"env has {env.num_envs} envs, config run.num_envs is {run.num_envs}")
@@ -57,10 +69,13 @@ class Trainer:
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.updater = ComogaUpdater(self.actor, self.critic, c,
                                      training_thresholds(env.constraint_thresholds, c.cost_margin), self.generator,
-                                     aggregate_fn, floor, run.algo)
+                                     aggregate_fn, floor, run.algo, self.reducer)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints)
-        self.slices = group_slices(env.num_envs, c.num_groups)
+        self.global_envs = env.num_envs * self.reducer.world_size
+        offset = self.reducer.env_offset(env.num_envs)
+        self.local_envs = slice(offset, offset + env.num_envs)  # this rank's block of the global envs
+        self.slices = group_slices(self.global_envs, c.num_groups)  # groups of global envs
         self.fixed_preferences = self._preference_block(c.fixed_preferences, "comoga.fixed_preferences")
         warmup = c.warmup_preferences or [np.eye(self.num_objectives)[0].tolist()]  # default: primary objective
         self.warmup_preferences = self._preference_block(warmup, "comoga.warmup_preferences")
@@ -75,9 +90,10 @@ class Trainer:
     @torch.no_grad()
     def collect(self, preferences: np.ndarray) -> tuple[Any, dict[str, float]]:
         env, storage = self.env, self.storage
-        w_env = torch.zeros(env.num_envs, self.num_objectives)
+        w_all = torch.zeros(self.global_envs, self.num_objectives)
         for p, part in enumerate(self.slices):
-            w_env[part] = torch.as_tensor(preferences[p])
+            w_all[part] = torch.as_tensor(preferences[p])
+        w_env = w_all[self.local_envs]
         storage.start(self.obs, w_env)
         std = self.actor.log_std.exp()
         t_env = t_policy = 0.0
@@ -87,7 +103,8 @@ class Trainer:
             t0 = time.perf_counter()
             obs_t = torch.from_numpy(self.obs)
             mean = self.actor(obs_t, w_env)
-            noise = torch.randn(mean.shape, generator=self.generator)
+            # drawn for every global env, so the generator stays in step across ranks and env i's noise is the same
+            noise = torch.randn((self.global_envs, mean.shape[1]), generator=self.generator)[self.local_envs]
             actions = mean + std * noise
             log_probs = torch.distributions.Normal(mean, std).log_prob(actions).sum(-1)
             t1 = time.perf_counter()
@@ -114,8 +131,9 @@ class Trainer:
             t_policy += t1 - t0
             t_env += t2 - t1
         steps = self.config.run.steps_per_env
-        stats = {"time/env_step": t_env, "time/policy_inference": t_policy, "episodes/falls": float(falls),
-                 "episodes/ended": float(ended)}
+        counts = self.reducer.sum_(torch.tensor([float(falls), float(ended)], dtype=torch.float64)).tolist()
+        stats = {"time/env_step": t_env, "time/policy_inference": t_policy, "episodes/falls": counts[0],
+                 "episodes/ended": counts[1]}
         for key, total in info_sums.items():
             stats[f"env/{key}"] = total / steps
         return storage.rollout(), stats
@@ -144,14 +162,15 @@ class Trainer:
         rollout, stats = self.collect(preferences)
         t_rollout = time.perf_counter() - t_start
         result = self.updater.update(rollout, torch.as_tensor(preferences), self.slices)
-        # The normaliser moves only between iterations, so every update sees the behaviour policy exactly.
+        # The normaliser moves only between iterations, so every update sees the behaviour policy exactly. (rsl_rl's
+        # EmpiricalNormalization sums its batch statistics over the ranks itself when torch.distributed is initialised.)
         self.actor.normalizer.update(rollout.obs[: run.steps_per_env].reshape(-1, rollout.obs.shape[-1]))
         self.iteration += 1
         t_total = time.perf_counter() - t_start
 
         metrics: dict[str, float] = {"iteration": float(self.iteration)}
-        mean_obj = rollout.objectives.reshape(-1, self.num_objectives).mean(0)
-        mean_cost = rollout.costs.reshape(-1, max(1, rollout.costs.shape[-1])).mean(0)
+        mean_obj = self.reducer.mean(rollout.objectives.reshape(-1, self.num_objectives))
+        mean_cost = self.reducer.mean(rollout.costs.reshape(-1, max(1, rollout.costs.shape[-1])))
         names_o = list(self.env.objective_names)
         names_c = list(self.env.constraint_names)
         for i, name in enumerate(names_o):
@@ -174,7 +193,7 @@ class Trainer:
         metrics.update({"time/rollout": t_rollout, "time/critic": tm.critic, "time/gradients": tm.gradients,
                         "time/fisher_cg": tm.fisher_cg, "time/qp": tm.qp, "time/distillation": tm.distillation,
                         "time/update_other": tm.other, "time/iteration": t_total,
-                        "perf/env_steps_per_s": run.num_envs * run.steps_per_env / max(t_rollout, 1e-9)})
+                        "perf/env_steps_per_s": self.global_envs * run.steps_per_env / max(t_rollout, 1e-9)})
         return metrics
 
     # ---------------------------------------------------------------- state
@@ -196,8 +215,16 @@ class Trainer:
             "recent_returns": [r.tolist() for r in self.recent_returns],
         }
 
+    def rank_state(self) -> dict[str, Any]:
+        """This rank's part of `state_dict()` (`RANK_LOCAL_STATE`); a data-parallel checkpoint holds every rank's
+        under "ranks"."""
+        state = self.state_dict()
+        return {key: state[key] for key in RANK_LOCAL_STATE}
+
     def load_state_dict(self, state: dict[str, Any], actor_state: dict[str, Any]) -> bool:
         """Restore everything; returns True when the env's own state was restored (exact resume)."""
+        if state.get("ranks") is not None:  # data-parallel: this rank's envs (check_resumable checked the count)
+            state = {**state, **state["ranks"][self.reducer.rank]}
         self.actor.load_state_dict(actor_state)
         self.critic.load_state_dict(state["critic"])
         self.updater.load_state_dict(state["updater"])
@@ -244,6 +271,14 @@ def check_resumable(payload: dict[str, Any], trainer: Trainer) -> None:
     if "trainer_state" not in payload or not isinstance(payload["trainer_state"], dict):
         raise CheckpointError(f"{path}: trainer_state: expected the trainer's state (a policy-only checkpoint "
                               f"cannot be resumed)")
+    ranks = payload["trainer_state"].get("ranks")
+    world = trainer.reducer.world_size
+    if ranks is not None and len(ranks) != world:
+        raise CheckpointError(f"{path}: written by {len(ranks)} data-parallel ranks; resume it with the same world "
+                              f"size (torchrun --nproc-per-node {len(ranks)}), not {world}")
+    if ranks is None and getattr(trainer.reducer, "distributed", False):
+        raise CheckpointError(f"{path}: written by a single-process run; resume it with plain legged-cmorl train, "
+                              f"not under torchrun")
     state_cfg = payload["trainer_state"].get("config", {})
     if state_cfg.get("run", {}).get("num_envs") != trainer.config.run.num_envs:
         raise CheckpointError(f"{path}: run.num_envs: expected {trainer.config.run.num_envs}, got "
