@@ -10,6 +10,7 @@ Rank r holds the global envs [r B, (r + 1) B), B envs per rank (`env_offset`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -83,7 +84,7 @@ class AllReduce(Reducer):
         return x
 
     def _sums(self, x: torch.Tensor) -> tuple[torch.Tensor, float]:
-        flat = x.reshape(x.shape[0], -1).to(torch.float64)
+        flat = x.reshape(x.shape[0], math.prod(x.shape[1:])).to(torch.float64)
         packed = torch.cat([flat.sum(0), torch.tensor([float(x.shape[0])], dtype=torch.float64)])
         self.sum_(packed)
         return packed[:-1].reshape(x.shape[1:]), float(packed[-1])

@@ -1,10 +1,16 @@
-"""`legged-cmorl train`: start a run in a run folder, or continue one exactly with --resume."""
+"""`legged-cmorl train`: start a run in a run folder, or continue one exactly with --resume.
+
+Under torchrun (`torchrun --nproc-per-node K -m legged_cmorl train ...`) the run is data-parallel over K ranks,
+each stepping --num-envs envs (`runner.distributed`, docs/training.md "Distributed training").
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+from pathlib import Path
+from typing import Any
 
 # Idle OpenMP workers sleep instead of spinning: the physics thread pool shares the same cores (set before torch loads).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -30,6 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --set comoga.max_kl=0.02 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--check-sync", action="store_true",
+                        help="under torchrun: compare the ranks' parameters after every iteration (always done at "
+                             "each checkpoint)")
+    parser.add_argument("--dist-timeout", type=float, default=None, metavar="SECONDS",
+                        help="under torchrun: a collective waiting longer than this (a dead or stuck rank) ends the "
+                             "run with an error (default 300)")
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
@@ -44,8 +56,7 @@ def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
 
 def main(args: argparse.Namespace) -> int:
     from legged_cmorl.algo.registry import get_algorithm
-    from legged_cmorl.runner.next_steps import next_commands_text
-    from legged_cmorl.runner.session import RunDirError, Session
+    from legged_cmorl.runner.session import RunDirError
 
     try:
         rsl_rl = args.algo is not None and get_algorithm(args.algo).trainer == "rsl_rl"
@@ -53,36 +64,67 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: --algo: {exc}", file=sys.stderr)
         return 2
     if rsl_rl:  # rsl_rl's own runner trains it (legged_cmorl.runner.ppo_lag)
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            print(f"error: --algo {args.algo}: data-parallel training is not supported for rsl_rl's runner here: "
+                  f"rsl_rl 6's multi-GPU mode initialises nccl on cuda:LOCAL_RANK only (no gloo, no CPU), and the "
+                  f"ppo-lag env's Lagrange multipliers would differ between ranks; run it as one process",
+                  file=sys.stderr)
+            return 2
         from legged_cmorl.runner.ppo_lag import main_from_train_args
 
         return int(main_from_train_args(args))
+    from legged_cmorl.runner.distributed import launched_by_torchrun
+
+    if launched_by_torchrun():
+        return main_distributed(args)
     try:
-        if args.resume is not None:
-            fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
-                     "--run-dir": args.run_dir}
-            given = [name for name, value in fixed.items() if value is not None]
-            if args.overrides or args.force:
-                given += ["--set"] * bool(args.overrides) + ["--force"] * bool(args.force)
-            if given:
-                raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
-                                  f"changed (only --iterations may raise the total)")
-            session = Session.resume(args.resume, iterations=args.iterations)
-            note = "" if session.exact_resume else " (the env has no state_dict: fresh episodes, not bit-exact)"
-            print(f"resuming {session.run_dir} at iteration {session.resumed_from}{note}", file=sys.stderr)
-        else:
-            config = build_config(args)
-            if not isinstance(config, TrainConfig):
-                raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass "
-                                  f"--algo {config.run.algo}")
-            session = Session.new(config, args.run_dir, force=args.force)
-            print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
+        session = prepare_session(args)
     except (ConfigError, CheckpointError, RunDirError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    return finish(session, session.run(progress=not args.no_progress))
+
+
+def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: Any = None) -> Any:
+    """The run's `Session`, new or resumed (raises ConfigError, CheckpointError, RunDirError, ValueError).
+    `reducer` / `env_factory`: the data-parallel rank's (default one process, the task env)."""
+    from legged_cmorl.runner.session import Session, make_task_env
+
+    factory = env_factory or make_task_env
+    main = reducer is None or reducer.rank == 0
+    if args.resume is not None:
+        fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
+                 "--run-dir": args.run_dir}
+        given = [name for name, value in fixed.items() if value is not None]
+        if args.overrides or args.force:
+            given += ["--set"] * bool(args.overrides) + ["--force"] * bool(args.force)
+        if given:
+            raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
+                              f"changed (only --iterations may raise the total)")
+        session = Session.resume(args.resume, iterations=args.iterations, env_factory=factory, reducer=reducer)
+        note = "" if session.exact_resume else " (the env has no state_dict: fresh episodes, not bit-exact)"
+        if main:
+            print(f"resuming {session.run_dir} at iteration {session.resumed_from}{note}", file=sys.stderr)
+    else:
+        config = build_config(args)
+        if not isinstance(config, TrainConfig):
+            raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass "
+                              f"--algo {config.run.algo}")
+        session = Session.new(config, args.run_dir, force=args.force, env_factory=factory, reducer=reducer)
+        if main:
+            print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
+    return session
+
+
+def finish(session: Any, reached: int) -> int:
+    """The closing messages of a run (on rank 0 only when data-parallel) and train's exit status."""
+    from legged_cmorl.runner.next_steps import next_commands_text
+
+    if not session.main:
+        return 130 if session.interrupted else 0
     if session.removed_temporaries:
         print(f"removed {len(session.removed_temporaries)} temporary file(s) of an interrupted write: "
               f"{', '.join(p.name for p in session.removed_temporaries)}", file=sys.stderr)
-    reached = session.run(progress=not args.no_progress)
     where = session.run_dir / "checkpoints" / "latest.pt"
     if session.interrupted:
         print(f"stopped at iteration {reached}; checkpoint {where}; continue with "
@@ -93,6 +135,46 @@ def main(args: argparse.Namespace) -> int:
     print(f"done: {reached} iterations; checkpoint {where}", file=sys.stderr)
     print(next_commands_text(session.run_dir), file=sys.stderr)
     return 0
+
+
+def main_distributed(args: argparse.Namespace) -> int:
+    """One torchrun rank: join the group, prepare the session (every rank must succeed, else all end with an
+    error), train; a failed collective (a rank that died, or the timeout) ends this rank with an error."""
+    from functools import partial
+
+    from legged_cmorl.runner import distributed
+    from legged_cmorl.runner.session import RunDirError, make_task_env
+
+    reducer = distributed.init_process_group("cpu", args.dist_timeout or distributed.DEFAULT_TIMEOUT_S)
+    tag = f"rank {reducer.rank}/{reducer.world_size}"
+    session, problem = None, None
+    try:
+        num_envs = build_config(args).run.num_envs if args.resume is None else None
+        if num_envs is None:
+            from legged_cmorl.runner.config import load_config_file
+
+            num_envs = load_config_file(Path(args.resume) / "config.json").run.num_envs
+        factory = partial(make_task_env, env_index_offset=reducer.env_offset(num_envs))
+        session = prepare_session(args, reducer, factory)
+        session.check_every_iteration = bool(args.check_sync)
+    except (ConfigError, CheckpointError, RunDirError, ValueError, OSError) as exc:
+        problem = exc
+        print(f"error: {tag}: {exc}", file=sys.stderr)
+    if distributed.any_rank(reducer, problem is not None):
+        distributed.destroy_process_group()
+        return 2
+    try:
+        reached = session.run(progress=not args.no_progress and reducer.rank == 0)
+    except distributed.DesyncError as exc:
+        print(f"error: {tag}: {exc}", file=sys.stderr)
+        return 1
+    except distributed.collective_errors() as exc:  # a peer closed the connection, or the timeout passed
+        print(f"error: {tag}: a collective failed (another rank died or did not answer within the timeout): "
+              f"{exc}", file=sys.stderr)
+        return 1
+    status = finish(session, reached)
+    distributed.destroy_process_group()
+    return status
 
 
 def report_faults(shares: dict[str, float], where: object) -> bool:

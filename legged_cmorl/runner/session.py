@@ -2,6 +2,10 @@
 
 Everything that can be refused (bad config, occupied folder, unreadable or mismatched checkpoint, unknown task) is
 checked *before* anything is written, so a refused command leaves the folder as it was.
+
+Data-parallel (a `reducer` of torchrun's ranks, `runner.distributed`): every rank builds its session and trains;
+only rank 0 checks and writes the folder (config, metrics, TensorBoard, checkpoints), and a checkpoint holds every
+rank's envs (trainer_state["ranks"]), after the ranks' parameters were compared.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.checkpoint import load_checkpoint, save_checkpoint
 from legged_cmorl.io import atomic_write_text, remove_stale_temporaries
 from legged_cmorl.runner.config import TrainConfig, load_config_file
@@ -32,11 +37,13 @@ class RunDirError(ValueError):
     """A run folder that cannot be used as asked (already holds a run, or holds none to resume)."""
 
 
-def make_task_env(config: TrainConfig, seed: int) -> Any:
-    """The legged env of the config (legged_cmorl.envs.make)."""
+def make_task_env(config: TrainConfig, seed: int, env_index_offset: int | None = None) -> Any:
+    """The legged env of the config (legged_cmorl.envs.make); `env_index_offset`: per-env random streams from that
+    global index on (data-parallel ranks), None: one stream for the batch."""
     from legged_cmorl.envs import make
 
-    return make(config.run.task, num_envs=config.run.num_envs, seed=seed, **config.run.env_overrides)
+    return make(config.run.task, num_envs=config.run.num_envs, seed=seed, env_index_offset=env_index_offset,
+                **config.run.env_overrides)
 
 
 def default_run_dir(config: TrainConfig) -> Path:
@@ -88,6 +95,9 @@ class Session:
     def __init__(self, config: TrainConfig, run_dir: Path, trainer: Trainer, resumed_from: int | None,
                  exact_resume: bool, removed_temporaries: list[Path] | None = None) -> None:
         self.config, self.run_dir, self.trainer = config, run_dir, trainer
+        self.reducer = trainer.reducer
+        self.main = self.reducer.rank == 0  # the one rank that writes the run folder
+        self.check_every_iteration = False  # data-parallel: compare the ranks' parameters after every iteration
         self.resumed_from, self.exact_resume = resumed_from, exact_resume
         self.removed_temporaries = list(removed_temporaries or [])
         self.interrupted = False
@@ -97,16 +107,22 @@ class Session:
     # ---------------------------------------------------------------- construction
     @classmethod
     def new(cls, config: TrainConfig, run_dir: Path | None = None, force: bool = False,
-            env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None) -> Session:
+            env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None,
+            reducer: Reducer | None = None) -> Session:
+        reducer = reducer or Reducer()
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
-        if run_dir.exists() and not run_dir.is_dir():
-            raise RunDirError(f"{run_dir}: expected a folder for the run, found a file")
-        found = holds_run(run_dir) if run_dir.exists() else []
-        if found and not force:
-            raise RunDirError(f"{run_dir}: already holds a run ({', '.join(found)}); use --resume {run_dir} to "
-                              f"continue it or --force to replace it")
+        found: list[str] = []
+        if reducer.rank == 0:
+            if run_dir.exists() and not run_dir.is_dir():
+                raise RunDirError(f"{run_dir}: expected a folder for the run, found a file")
+            found = holds_run(run_dir) if run_dir.exists() else []
+            if found and not force:
+                raise RunDirError(f"{run_dir}: already holds a run ({', '.join(found)}); use --resume {run_dir} to "
+                                  f"continue it or --force to replace it")
         env = env_factory(config, config.run.seed)
-        trainer = Trainer(config, env, aggregate_fn)
+        trainer = Trainer(config, env, aggregate_fn, reducer)
+        if reducer.rank != 0:
+            return cls(config, run_dir, trainer, None, True)
         # nothing was written up to here
         run_dir.mkdir(parents=True, exist_ok=True)
         for name in found:
@@ -118,7 +134,7 @@ class Session:
 
     @classmethod
     def resume(cls, run_dir: Path, iterations: int | None = None, env_factory: EnvFactory = make_task_env,
-               aggregate_fn: Any = None) -> Session:
+               aggregate_fn: Any = None, reducer: Reducer | None = None) -> Session:
         run_dir = Path(run_dir)
         if not (run_dir / "config.json").is_file():
             raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
@@ -134,9 +150,11 @@ class Session:
         # Without the env's own state the env restarts from fresh episodes, seeded apart from the original ones.
         seed = config.run.seed if has_env_state else config.run.seed + 7919 * int(payload["iteration"])
         env = env_factory(config, seed)
-        trainer = Trainer(config, env, aggregate_fn)
+        trainer = Trainer(config, env, aggregate_fn, reducer)
         check_resumable(payload, trainer)
         exact = trainer.load_state_dict(payload["trainer_state"], payload["actor"])
+        if trainer.reducer.rank != 0:
+            return cls(config, run_dir, trainer, int(payload["iteration"]), exact)
         removed = remove_run_temporaries(run_dir)  # everything was checked: the folder is ours to tidy
         if iterations is not None:
             atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
@@ -144,10 +162,22 @@ class Session:
 
     # ---------------------------------------------------------------- the loop
     def save(self) -> Path:
+        """Write a checkpoint (data-parallel: a collective, after the ranks' parameters were compared; rank 0
+        writes every rank's envs)."""
         trainer = self.trainer
-        payload = trainer.checkpoint_payload(self.run_dir.name)
         folder = self.run_dir / "checkpoints"
         path = folder / f"iter_{trainer.iteration:06d}.pt"
+        ranks = None
+        if self.reducer.distributed:
+            from legged_cmorl.runner.distributed import check_in_sync, gather_rank_states
+
+            check_in_sync(self.reducer, trainer)
+            ranks = gather_rank_states(self.reducer, trainer)
+        if not self.main:
+            return path
+        payload = trainer.checkpoint_payload(self.run_dir.name)
+        if ranks is not None:
+            payload["trainer_state"]["ranks"] = ranks
         save_checkpoint(path, payload)
         save_checkpoint(folder / "latest.pt", payload)
         return path
@@ -158,9 +188,9 @@ class Session:
 
         trainer, run = self.trainer, self.config.run
         torch.set_num_threads(run.torch_threads)
-        logger = MetricsLogger(self.run_dir, self.resumed_from)
+        logger = MetricsLogger(self.run_dir, self.resumed_from) if self.main else None
         bar = None
-        if progress:
+        if progress and self.main:
             from tqdm import tqdm
 
             bar = tqdm(total=run.iterations, initial=trainer.iteration, desc=run.task, unit="it", mininterval=1.0,
@@ -171,7 +201,12 @@ class Session:
             with _StopFlag() as flag:
                 while trainer.iteration < run.iterations:
                     metrics = trainer.train_iteration()
-                    logger.log(metrics)
+                    if self.check_every_iteration:
+                        from legged_cmorl.runner.distributed import check_in_sync
+
+                        check_in_sync(self.reducer, trainer)
+                    if logger is not None:
+                        logger.log(metrics)
                     self._count_faults(metrics)
                     if trainer.iteration % run.save_interval == 0:
                         self.save()
@@ -181,7 +216,7 @@ class Session:
                         bar.set_postfix(_summary(metrics, trainer), refresh=False)
                     if on_iteration is not None:
                         on_iteration(metrics)
-                    if flag.stop:
+                    if self._stop_requested(flag.stop):
                         self.interrupted = True
                         break
             finished = True
@@ -190,8 +225,17 @@ class Session:
                 self.save()
             if bar is not None:
                 bar.close()
-            logger.close()
+            if logger is not None:
+                logger.close()
         return trainer.iteration
+
+    def _stop_requested(self, local: bool) -> bool:
+        """Ctrl-C / SIGTERM seen here, or (data-parallel) on any rank: all ranks stop after the same iteration."""
+        if not self.reducer.distributed:
+            return local
+        from legged_cmorl.runner.distributed import any_rank
+
+        return any_rank(self.reducer, local)
 
     def _count_faults(self, metrics: dict[str, float]) -> None:
         self.iterations_run += 1

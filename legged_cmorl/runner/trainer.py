@@ -134,8 +134,10 @@ class Trainer:
         counts = self.reducer.sum_(torch.tensor([float(falls), float(ended)], dtype=torch.float64)).tolist()
         stats = {"time/env_step": t_env, "time/policy_inference": t_policy, "episodes/falls": counts[0],
                  "episodes/ended": counts[1]}
-        for key, total in info_sums.items():
-            stats[f"env/{key}"] = total / steps
+        keys = list(info_sums)  # the same keys in the same order on every rank (the env's info)
+        shares = self.reducer.sum_(torch.tensor([info_sums[k] for k in keys], dtype=torch.float64)).tolist()
+        for key, total in zip(keys, shares):
+            stats[f"env/{key}"] = total / self.reducer.world_size / steps
         return storage.rollout(), stats
 
     def _preference_block(self, rows: list[list[float]], key: str) -> np.ndarray | None:
