@@ -6,6 +6,7 @@ step the same envs; the ranks' update sums its statistics with `algo.reduce.AllR
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -142,3 +143,15 @@ def test_sigterm_then_resume_is_exact(tmp_path):
                              "9", "--no-progress"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     assert single.returncode == 2
     assert "same world size" in single.stderr and "--nproc-per-node 2" in single.stderr
+
+
+@pytest.mark.slow
+def test_bench_scale_prints_one_json_object():
+    done = subprocess.run([sys.executable, "-m", "legged_cmorl", "bench", "scale", "--json", "--ranks", "1,2",
+                           "--num-envs", "2", "--steps", "4", "--iterations", "1", "--warmup", "0"], cwd=ROOT,
+                          env=_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout)
+    assert [r["ranks"] for r in result["results"]] == [1, 2]
+    assert result["results"][0]["scaling_efficiency"] == 1.0
+    assert all(r["env_steps_per_s"] > 0 for r in result["results"])

@@ -33,6 +33,7 @@ BENCHMARKS: dict[str, Command] = {
                             "stock rsl_rl PPO on velocity tracking alone: does it track?"),
     "learn": Command("legged_cmorl.bench.learn", "train every method on the same budget and compare fronts"),
     "export": Command("legged_cmorl.bench.export", "onnxruntime vs torch inference latency"),
+    "scale": Command("legged_cmorl.bench.scale", "data-parallel training throughput at 1..K torchrun ranks"),
 }
 
 
