@@ -131,9 +131,9 @@ class ValueScale:
     Per head, so each objective keeps its own scale (scale invariance).
     """
 
-    def __init__(self, heads: int, rate: float = 0.1) -> None:
-        self.mean = torch.zeros(heads)
-        self.std = torch.ones(heads)
+    def __init__(self, heads: int, rate: float = 0.1, device: torch.device | str = "cpu") -> None:
+        self.mean = torch.zeros(heads, device=device)
+        self.std = torch.ones(heads, device=device)
         self.initialised = False
         self.rate = rate
 
@@ -167,7 +167,8 @@ class ValueScale:
         return {"mean": self.mean.clone(), "std": self.std.clone(), "initialised": self.initialised}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.mean, self.std = state["mean"].clone(), state["std"].clone()
+        device = self.mean.device
+        self.mean, self.std = state["mean"].to(device, copy=True), state["std"].to(device, copy=True)
         self.initialised = bool(state["initialised"])
 
 
@@ -183,12 +184,13 @@ class ComogaUpdater:
         self.reducer = reducer or Reducer()
         self.actor, self.critic = actor, critic
         self.config = config
-        self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32))
+        self.device = actor.log_std.device  # the learner's device: the networks', every buffer's here
+        self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32)).to(self.device)
         num_objectives = actor.num_objectives
         floor = np.zeros(num_objectives) if objective_floor is None else np.asarray(objective_floor, np.float64)
         scale = 1.0 / (1.0 - config.gamma)
-        self.terminal_objective_values = torch.as_tensor(floor * scale, dtype=torch.float32)
-        self.terminal_cost_values = torch.full((len(self.thresholds),), config.fall_cost * scale)
+        self.terminal_objective_values = torch.as_tensor(floor * scale, dtype=torch.float32).to(self.device)
+        self.terminal_cost_values = torch.full((len(self.thresholds),), config.fall_cost * scale, device=self.device)
         self.generator = generator
         self.aggregate_fn = aggregate_fn
         self.algorithm = get_algorithm(algo)
@@ -196,8 +198,8 @@ class ComogaUpdater:
             raise ValueError(f"algo: {algo!r} is not a step rule of this updater (trainer {self.algorithm.trainer!r})")
         self.algo = algo
         # Lagrange multipliers of the Lagrangian baselines: projected dual ascent on the per-step cost excess
-        self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init))
-        self.value_scale = ValueScale(num_objectives + len(self.thresholds))
+        self.multipliers = torch.full((len(self.thresholds),), float(config.multiplier_init), device=self.device)
+        self.value_scale = ValueScale(num_objectives + len(self.thresholds), device=self.device)
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
         self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
 
@@ -211,7 +213,7 @@ class ComogaUpdater:
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.value_scale.load_state_dict(state["value_scale"])
-        self.multipliers = state["multipliers"].clone()
+        self.multipliers = state["multipliers"].to(self.device, copy=True)
 
     # ---------------------------------------------------------------- pieces
     @torch.no_grad()
@@ -260,7 +262,8 @@ class ComogaUpdater:
         params = flat_params(self.actor)
         n = group.obj_adv.shape[1]
         if group.obs_n.shape[0] == 0:  # a rank that holds none of the group's envs adds nothing
-            flat = self.reducer.sum_(torch.zeros(n + group.cost_adv.shape[1], sum(p.numel() for p in params)))
+            flat = self.reducer.sum_(torch.zeros(n + group.cost_adv.shape[1], sum(p.numel() for p in params),
+                                                 device=self.device))
             return flat[:n], flat[n:]
         w = group.preference.expand(group.obs_n.shape[0], -1)
         with torch.enable_grad():

@@ -26,6 +26,7 @@ class Reducer:
     rank = 0
     world_size = 1
     distributed = False
+    device = torch.device("cpu")  # where the collectives' own tensors live (nccl: the rank's CUDA device)
 
     def env_offset(self, local_envs: int) -> int:
         """Global index of this process's env 0 (B envs per rank)."""
@@ -70,8 +71,10 @@ class AllReduce(Reducer):
 
     distributed = True
 
-    def __init__(self) -> None:
+    def __init__(self, device: torch.device | str = "cpu") -> None:
         import torch.distributed as dist
+
+        self.device = torch.device(device)
 
         if not dist.is_initialized():
             raise RuntimeError("AllReduce: torch.distributed is not initialised (run under torchrun)")
@@ -85,7 +88,7 @@ class AllReduce(Reducer):
 
     def _sums(self, x: torch.Tensor) -> tuple[torch.Tensor, float]:
         flat = x.reshape(x.shape[0], math.prod(x.shape[1:])).to(torch.float64)
-        packed = torch.cat([flat.sum(0), torch.tensor([float(x.shape[0])], dtype=torch.float64)])
+        packed = torch.cat([flat.sum(0), torch.tensor([float(x.shape[0])], dtype=torch.float64, device=x.device)])
         self.sum_(packed)
         return packed[:-1].reshape(x.shape[1:]), float(packed[-1])
 

@@ -40,17 +40,19 @@ class RolloutStorage:
     """Preallocated buffers filled one env step at a time, then frozen into a `Rollout`."""
 
     def __init__(self, num_steps: int, num_envs: int, obs_dim: int, action_dim: int, num_objectives: int,
-                 num_constraints: int) -> None:
+                 num_constraints: int, device: torch.device | str = "cpu") -> None:
+        """Buffers on the learner's `device`; `add` copies each step's numpy arrays there."""
         self.num_steps, self.num_envs = num_steps, num_envs
-        self.obs = torch.zeros(num_steps + 1, num_envs, obs_dim)
-        self.final_obs = torch.zeros(num_steps, num_envs, obs_dim)
-        self.actions = torch.zeros(num_steps, num_envs, action_dim)
-        self.log_probs = torch.zeros(num_steps, num_envs)
-        self.objectives = torch.zeros(num_steps, num_envs, num_objectives)
-        self.costs = torch.zeros(num_steps, num_envs, num_constraints)
-        self.terminated = torch.zeros(num_steps, num_envs, dtype=torch.bool)
-        self.truncated = torch.zeros(num_steps, num_envs, dtype=torch.bool)
-        self.preferences = torch.zeros(num_envs, num_objectives)
+        d = torch.device(device)
+        self.obs = torch.zeros(num_steps + 1, num_envs, obs_dim, device=d)
+        self.final_obs = torch.zeros(num_steps, num_envs, obs_dim, device=d)
+        self.actions = torch.zeros(num_steps, num_envs, action_dim, device=d)
+        self.log_probs = torch.zeros(num_steps, num_envs, device=d)
+        self.objectives = torch.zeros(num_steps, num_envs, num_objectives, device=d)
+        self.costs = torch.zeros(num_steps, num_envs, num_constraints, device=d)
+        self.terminated = torch.zeros(num_steps, num_envs, dtype=torch.bool, device=d)
+        self.truncated = torch.zeros(num_steps, num_envs, dtype=torch.bool, device=d)
+        self.preferences = torch.zeros(num_envs, num_objectives, device=d)
         self.step = 0
 
     def start(self, obs: np.ndarray | torch.Tensor, preferences: torch.Tensor) -> None:

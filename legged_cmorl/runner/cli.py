@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --set comoga.max_kl=0.02 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--device", default="cpu",
+                        help="the learner's torch device: cpu (default), cuda or cuda:INDEX (networks, rollout "
+                             "storage and the update; the envs step on the CPU). Not saved with the run: pass it "
+                             "again with --resume. Under torchrun, cuda means cuda:LOCAL_RANK")
     parser.add_argument("--check-sync", action="store_true",
                         help="under torchrun: compare the ranks' parameters after every iteration (always done at "
                              "each checkpoint)")
@@ -64,6 +68,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: --algo: {exc}", file=sys.stderr)
         return 2
     if rsl_rl:  # rsl_rl's own runner trains it (legged_cmorl.runner.ppo_lag)
+        if args.device != "cpu":
+            print(f"error: --device {args.device}: --algo {args.algo} (rsl_rl's runner) trains on the CPU here",
+                  file=sys.stderr)
+            return 2
         if int(os.environ.get("WORLD_SIZE", "1")) > 1:
             print(f"error: --algo {args.algo}: data-parallel training is not supported for rsl_rl's runner here: "
                   f"rsl_rl 6's multi-GPU mode initialises nccl on cuda:LOCAL_RANK only (no gloo, no CPU), and the "
@@ -85,9 +93,12 @@ def main(args: argparse.Namespace) -> int:
     return finish(session, session.run(progress=not args.no_progress))
 
 
-def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: Any = None) -> Any:
+def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: Any = None,
+                    device: str | None = None) -> Any:
     """The run's `Session`, new or resumed (raises ConfigError, CheckpointError, RunDirError, ValueError).
-    `reducer` / `env_factory`: the data-parallel rank's (default one process, the task env)."""
+    `reducer` / `env_factory` / `device`: the data-parallel rank's (default one process, the task env,
+    --device)."""
+    device = device or args.device
     from legged_cmorl.runner.session import Session, make_task_env
 
     factory = env_factory or make_task_env
@@ -101,7 +112,8 @@ def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: 
         if given:
             raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
                               f"changed (only --iterations may raise the total)")
-        session = Session.resume(args.resume, iterations=args.iterations, env_factory=factory, reducer=reducer)
+        session = Session.resume(args.resume, iterations=args.iterations, env_factory=factory, reducer=reducer,
+                                 device=device)
         note = "" if session.exact_resume else " (the env has no state_dict: fresh episodes, not bit-exact)"
         if main:
             print(f"resuming {session.run_dir} at iteration {session.resumed_from}{note}", file=sys.stderr)
@@ -110,7 +122,8 @@ def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: 
         if not isinstance(config, TrainConfig):
             raise ConfigError(f"run.algo={config.run.algo} trains with rsl_rl's runner: pass "
                               f"--algo {config.run.algo}")
-        session = Session.new(config, args.run_dir, force=args.force, env_factory=factory, reducer=reducer)
+        session = Session.new(config, args.run_dir, force=args.force, env_factory=factory, reducer=reducer,
+                              device=device)
         if main:
             print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
     return session
@@ -145,7 +158,8 @@ def main_distributed(args: argparse.Namespace) -> int:
     from legged_cmorl.runner import distributed
     from legged_cmorl.runner.session import RunDirError, make_task_env
 
-    reducer = distributed.init_process_group("cpu", args.dist_timeout or distributed.DEFAULT_TIMEOUT_S)
+    device = distributed.rank_device(args.device)
+    reducer = distributed.init_process_group(device, args.dist_timeout or distributed.DEFAULT_TIMEOUT_S)
     tag = f"rank {reducer.rank}/{reducer.world_size}"
     session, problem = None, None
     try:
@@ -155,7 +169,7 @@ def main_distributed(args: argparse.Namespace) -> int:
 
             num_envs = load_config_file(Path(args.resume) / "config.json").run.num_envs
         factory = partial(make_task_env, env_index_offset=reducer.env_offset(num_envs))
-        session = prepare_session(args, reducer, factory)
+        session = prepare_session(args, reducer, factory, device)
         session.check_every_iteration = bool(args.check_sync)
     except (ConfigError, CheckpointError, RunDirError, ValueError, OSError) as exc:
         problem = exc

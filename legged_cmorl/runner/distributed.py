@@ -34,6 +34,15 @@ def backend_for(device: str) -> str:
     return "nccl" if str(device).startswith("cuda") else "gloo"
 
 
+def rank_device(device: str) -> str:
+    """This rank's learner device: `cuda` becomes cuda:LOCAL_RANK (one GPU per rank, made current for nccl)."""
+    if device == "cuda":
+        device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+    if device.startswith("cuda") and torch.cuda.is_available():
+        torch.cuda.set_device(torch.device(device))
+    return device
+
+
 def init_process_group(device: str = "cpu", timeout_s: float = DEFAULT_TIMEOUT_S) -> AllReduce:
     """Join torchrun's process group; a collective that waits longer than `timeout_s` (a dead or stuck rank)
     raises instead of hanging."""
@@ -41,7 +50,7 @@ def init_process_group(device: str = "cpu", timeout_s: float = DEFAULT_TIMEOUT_S
 
     if not dist.is_initialized():
         dist.init_process_group(backend_for(device), timeout=timedelta(seconds=float(timeout_s)))
-    return AllReduce()
+    return AllReduce(device)
 
 
 def collective_errors() -> tuple[type[BaseException], ...]:
@@ -62,7 +71,7 @@ def any_rank(reducer: Reducer, flag: bool) -> bool:
     """True on every rank when `flag` is true on some rank (one process: `flag`)."""
     if not reducer.distributed:
         return flag
-    total = reducer.sum_(torch.tensor([float(flag)], dtype=torch.float64))
+    total = reducer.sum_(torch.tensor([float(flag)], dtype=torch.float64, device=reducer.device))
     return bool(total.item() > 0)
 
 

@@ -108,7 +108,7 @@ class Session:
     @classmethod
     def new(cls, config: TrainConfig, run_dir: Path | None = None, force: bool = False,
             env_factory: EnvFactory = make_task_env, aggregate_fn: Any = None,
-            reducer: Reducer | None = None) -> Session:
+            reducer: Reducer | None = None, device: str = "cpu") -> Session:
         reducer = reducer or Reducer()
         run_dir = Path(run_dir) if run_dir is not None else default_run_dir(config)
         found: list[str] = []
@@ -120,7 +120,7 @@ class Session:
                 raise RunDirError(f"{run_dir}: already holds a run ({', '.join(found)}); use --resume {run_dir} to "
                                   f"continue it or --force to replace it")
         env = env_factory(config, config.run.seed)
-        trainer = Trainer(config, env, aggregate_fn, reducer)
+        trainer = Trainer(config, env, aggregate_fn, reducer, device)
         if reducer.rank != 0:
             return cls(config, run_dir, trainer, None, True)
         # nothing was written up to here
@@ -134,7 +134,7 @@ class Session:
 
     @classmethod
     def resume(cls, run_dir: Path, iterations: int | None = None, env_factory: EnvFactory = make_task_env,
-               aggregate_fn: Any = None, reducer: Reducer | None = None) -> Session:
+               aggregate_fn: Any = None, reducer: Reducer | None = None, device: str = "cpu") -> Session:
         run_dir = Path(run_dir)
         if not (run_dir / "config.json").is_file():
             raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
@@ -150,7 +150,7 @@ class Session:
         # Without the env's own state the env restarts from fresh episodes, seeded apart from the original ones.
         seed = config.run.seed if has_env_state else config.run.seed + 7919 * int(payload["iteration"])
         env = env_factory(config, seed)
-        trainer = Trainer(config, env, aggregate_fn, reducer)
+        trainer = Trainer(config, env, aggregate_fn, reducer, device)
         check_resumable(payload, trainer)
         exact = trainer.load_state_dict(payload["trainer_state"], payload["actor"])
         if trainer.reducer.rank != 0:

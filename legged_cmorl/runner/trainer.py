@@ -32,6 +32,23 @@ from legged_cmorl.runner.config import TrainConfig, training_thresholds
 RANK_LOCAL_STATE = ("env_state", "obs", "episode_length", "episode_objectives", "recent_lengths", "recent_returns")
 
 
+def learner_device(name: str | torch.device) -> torch.device:
+    """The torch device of `--device` (cpu, cuda, cuda:i); ValueError when torch cannot use it here."""
+    try:
+        device = torch.device(name)
+    except RuntimeError as exc:
+        raise ValueError(f"--device: expected cpu, cuda or cuda:INDEX, got {name!r}") from exc
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {name}: this torch sees no CUDA device (torch.cuda.is_available() is False: "
+                             f"no GPU, or a CPU-only torch build); use --device cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) here")
+    elif device.type != "cpu":
+        raise ValueError(f"--device: expected cpu, cuda or cuda:INDEX, got {name!r}")
+    return device
+
+
 def sample_preferences(rng: np.random.Generator, num_groups: int, num_objectives: int, method: str,
                        alpha: float = 1.0) -> np.ndarray:
     """P preferences on the simplex: Dirichlet(alpha), or 'hybrid' = half one-hot, half Dirichlet (paper D.3)."""
@@ -51,9 +68,11 @@ class Trainer:
     """CoMOGA on one batched env. Call `train_iteration()` repeatedly; each returns that iteration's metrics."""
 
     def __init__(self, config: TrainConfig, env: Any, aggregate_fn: AggregateFn | None = None,
-                 reducer: Reducer | None = None) -> None:
-        """`reducer`: the data-parallel ranks' reductions (default one process, `algo.reduce`)."""
+                 reducer: Reducer | None = None, device: str | torch.device = "cpu") -> None:
+        """`reducer`: the data-parallel ranks' reductions (default one process, `algo.reduce`); `device`: where
+        the networks, the rollout storage and the update live (the env stays numpy on the CPU)."""
         self.config, self.env = config, env
+        self.device = learner_device(device)
         self.reducer = reducer or Reducer()
         run, c = config.run, config.comoga
         if env.num_envs != run.num_envs:
@@ -63,6 +82,8 @@ class Trainer:
         torch.manual_seed(run.seed)  # network initialisation only; everything later uses the generators below
         self.actor = build_actor(env.obs_dim, self.num_objectives, env.action_dim, config.network)
         self.critic = build_critic(env.obs_dim, self.num_objectives, self.num_constraints, config.network)
+        self.actor.to(self.device)  # initialised on the CPU, so the initial weights do not depend on the device
+        self.critic.to(self.device)
         self.generator = torch.Generator().manual_seed(run.seed + 1)
         self.np_rng = np.random.default_rng(run.seed + 2)
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
@@ -71,7 +92,7 @@ class Trainer:
                                      training_thresholds(env.constraint_thresholds, c.cost_margin), self.generator,
                                      aggregate_fn, floor, run.algo, self.reducer)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
-                                      self.num_objectives, self.num_constraints)
+                                      self.num_objectives, self.num_constraints, self.device)
         self.global_envs = env.num_envs * self.reducer.world_size
         offset = self.reducer.env_offset(env.num_envs)
         self.local_envs = slice(offset, offset + env.num_envs)  # this rank's block of the global envs
@@ -90,7 +111,7 @@ class Trainer:
     @torch.no_grad()
     def collect(self, preferences: np.ndarray) -> tuple[Any, dict[str, float]]:
         env, storage = self.env, self.storage
-        w_all = torch.zeros(self.global_envs, self.num_objectives)
+        w_all = torch.zeros(self.global_envs, self.num_objectives, device=self.device)
         for p, part in enumerate(self.slices):
             w_all[part] = torch.as_tensor(preferences[p])
         w_env = w_all[self.local_envs]
@@ -101,14 +122,15 @@ class Trainer:
         info_sums: dict[str, float] = {}
         for _ in range(self.config.run.steps_per_env):
             t0 = time.perf_counter()
-            obs_t = torch.from_numpy(self.obs)
+            obs_t = torch.from_numpy(self.obs).to(self.device)
             mean = self.actor(obs_t, w_env)
             # drawn for every global env, so the generator stays in step across ranks and env i's noise is the same
             noise = torch.randn((self.global_envs, mean.shape[1]), generator=self.generator)[self.local_envs]
+            noise = noise.to(self.device)  # drawn on the CPU generator: the same noise on every device
             actions = mean + std * noise
             log_probs = torch.distributions.Normal(mean, std).log_prob(actions).sum(-1)
             t1 = time.perf_counter()
-            obs, objectives, costs, terminated, truncated, info = env.step(actions.numpy())
+            obs, objectives, costs, terminated, truncated, info = env.step(actions.cpu().numpy())
             t2 = time.perf_counter()
             final_obs = info.get("final_obs", obs)
             storage.add(actions, log_probs, obs, objectives, costs, terminated, truncated, final_obs)
@@ -131,11 +153,13 @@ class Trainer:
             t_policy += t1 - t0
             t_env += t2 - t1
         steps = self.config.run.steps_per_env
-        counts = self.reducer.sum_(torch.tensor([float(falls), float(ended)], dtype=torch.float64)).tolist()
+        counts = self.reducer.sum_(torch.tensor([float(falls), float(ended)], dtype=torch.float64,
+                                                device=self.reducer.device)).tolist()
         stats = {"time/env_step": t_env, "time/policy_inference": t_policy, "episodes/falls": counts[0],
                  "episodes/ended": counts[1]}
         keys = list(info_sums)  # the same keys in the same order on every rank (the env's info)
-        shares = self.reducer.sum_(torch.tensor([info_sums[k] for k in keys], dtype=torch.float64)).tolist()
+        shares = self.reducer.sum_(torch.tensor([info_sums[k] for k in keys], dtype=torch.float64,
+                                                device=self.reducer.device)).tolist()
         for key, total in zip(keys, shares):
             stats[f"env/{key}"] = total / self.reducer.world_size / steps
         return storage.rollout(), stats
@@ -163,7 +187,7 @@ class Trainer:
                                              c.preference_sampling, c.dirichlet_alpha)
         rollout, stats = self.collect(preferences)
         t_rollout = time.perf_counter() - t_start
-        result = self.updater.update(rollout, torch.as_tensor(preferences), self.slices)
+        result = self.updater.update(rollout, torch.as_tensor(preferences).to(self.device), self.slices)
         # The normaliser moves only between iterations, so every update sees the behaviour policy exactly. (rsl_rl's
         # EmpiricalNormalization sums its batch statistics over the ranks itself when torch.distributed is initialised.)
         self.actor.normalizer.update(rollout.obs[: run.steps_per_env].reshape(-1, rollout.obs.shape[-1]))
