@@ -148,7 +148,7 @@ def test_sigterm_then_resume_is_exact(tmp_path):
 @pytest.mark.slow
 def test_bench_scale_prints_one_json_object():
     done = subprocess.run([sys.executable, "-m", "legged_cmorl", "bench", "scale", "--json", "--ranks", "1,2",
-                           "--num-envs", "2", "--steps", "4", "--iterations", "1", "--warmup", "0"], cwd=ROOT,
+                           "--num-envs", "4", "--steps", "4", "--iterations", "1", "--warmup", "0"], cwd=ROOT,
                           env=_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(done.stdout)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
 from typing import Any
 
 # Idle OpenMP workers sleep instead of spinning: the physics thread pool shares the same cores (set before torch loads).
@@ -98,9 +97,9 @@ def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: 
     """The run's `Session`, new or resumed (raises ConfigError, CheckpointError, RunDirError, ValueError).
     `reducer` / `env_factory` / `device`: the data-parallel rank's (default one process, the task env,
     --device)."""
-    device = device or args.device
     from legged_cmorl.runner.session import Session, make_task_env
 
+    device = device or args.device
     factory = env_factory or make_task_env
     main = reducer is None or reducer.rank == 0
     if args.resume is not None:
@@ -126,6 +125,9 @@ def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: 
                               device=device)
         if main:
             print(f"training {config.run.task} with {config.run.algo} in {session.run_dir}", file=sys.stderr)
+    if session.removed_temporaries:
+        print(f"removed {len(session.removed_temporaries)} temporary file(s) of an interrupted write: "
+              f"{', '.join(p.name for p in session.removed_temporaries)}", file=sys.stderr)
     return session
 
 
@@ -135,9 +137,6 @@ def finish(session: Any, reached: int) -> int:
 
     if not session.main:
         return 130 if session.interrupted else 0
-    if session.removed_temporaries:
-        print(f"removed {len(session.removed_temporaries)} temporary file(s) of an interrupted write: "
-              f"{', '.join(p.name for p in session.removed_temporaries)}", file=sys.stderr)
     where = session.run_dir / "checkpoints" / "latest.pt"
     if session.interrupted:
         print(f"stopped at iteration {reached}; checkpoint {where}; continue with "
@@ -153,23 +152,15 @@ def finish(session: Any, reached: int) -> int:
 def main_distributed(args: argparse.Namespace) -> int:
     """One torchrun rank: join the group, prepare the session (every rank must succeed, else all end with an
     error), train; a failed collective (a rank that died, or the timeout) ends this rank with an error."""
-    from functools import partial
-
     from legged_cmorl.runner import distributed
-    from legged_cmorl.runner.session import RunDirError, make_task_env
+    from legged_cmorl.runner.session import RunDirError
 
     device = distributed.rank_device(args.device)
     reducer = distributed.init_process_group(device, args.dist_timeout or distributed.DEFAULT_TIMEOUT_S)
     tag = f"rank {reducer.rank}/{reducer.world_size}"
     session, problem = None, None
     try:
-        num_envs = build_config(args).run.num_envs if args.resume is None else None
-        if num_envs is None:
-            from legged_cmorl.runner.config import load_config_file
-
-            num_envs = load_config_file(Path(args.resume) / "config.json").run.num_envs
-        factory = partial(make_task_env, env_index_offset=reducer.env_offset(num_envs))
-        session = prepare_session(args, reducer, factory, device)
+        session = prepare_session(args, reducer, distributed.rank_env_factory(reducer), device)
         session.check_every_iteration = bool(args.check_sync)
     except (ConfigError, CheckpointError, RunDirError, ValueError, OSError) as exc:
         problem = exc

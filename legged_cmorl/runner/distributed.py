@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
 from datetime import timedelta
 from typing import Any
 
@@ -41,6 +42,16 @@ def rank_device(device: str) -> str:
     if device.startswith("cuda") and torch.cuda.is_available():
         torch.cuda.set_device(torch.device(device))
     return device
+
+
+def rank_env_factory(reducer: Reducer) -> Callable[[Any, int], Any]:
+    """The session's env factory for this rank: its block of the global envs, each with its own stream."""
+    from legged_cmorl.runner.session import make_task_env
+
+    def factory(config: Any, seed: int) -> Any:
+        return make_task_env(config, seed, env_index_offset=reducer.env_offset(config.run.num_envs))
+
+    return factory
 
 
 def init_process_group(device: str = "cpu", timeout_s: float = DEFAULT_TIMEOUT_S) -> AllReduce:
