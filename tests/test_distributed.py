@@ -18,7 +18,9 @@ import dist_worker
 import pytest
 import torch
 
+from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.checkpoint import load_checkpoint
+from legged_cmorl.runner.distributed import DesyncError, check_in_sync, parameter_hash
 
 ROOT = Path(__file__).resolve().parents[1]
 TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]
@@ -155,3 +157,27 @@ def test_bench_scale_prints_one_json_object():
     assert [r["ranks"] for r in result["results"]] == [1, 2]
     assert result["results"][0]["scaling_efficiency"] == 1.0
     assert all(r["env_steps_per_s"] > 0 for r in result["results"])
+
+
+class _Ranks(Reducer):
+    """Two ranks as the parameter check sees them: `all_equal` answers as a real group would."""
+
+    distributed = True
+    world_size = 2
+
+    def __init__(self, agree: bool) -> None:
+        self.agree = agree
+
+    def all_equal(self, value: object) -> bool:
+        return self.agree
+
+
+def test_a_parameter_mismatch_stops_the_run_with_a_clear_error():
+    trainer = dist_worker.Trainer(dist_worker.config(4, 1), dist_worker.make_task_env(dist_worker.config(4, 1), 0))
+    check_in_sync(_Ranks(agree=True), trainer)
+    with pytest.raises(DesyncError, match="ranks hold different parameters at iteration 0"):
+        check_in_sync(_Ranks(agree=False), trainer)
+    before = parameter_hash(trainer)
+    with torch.no_grad():
+        trainer.critic.reward.net[0].bias[0] += 1e-7
+    assert parameter_hash(trainer) != before
