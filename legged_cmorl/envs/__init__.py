@@ -4,6 +4,10 @@
     obs = env.reset()
     obs, objectives, costs, terminated, truncated, info = env.step(actions)
 
+Any registered MO-Gymnasium env is a task too, spelled "mo-gymnasium:ENV_ID" (`legged_cmorl.envs.mo_gymnasium`):
+
+    env = make("mo-gymnasium:mo-halfcheetah-v5", num_envs=16, seed=0, cost=["velocity"])
+
 Importing `legged_cmorl` (or this package) registers `legged_cmorl/Quadruped-v0` and `legged_cmorl/Biped-v0` with
 gymnasium (`legged_cmorl.envs.registration`).
 """
@@ -14,6 +18,7 @@ from typing import Any
 
 from legged_cmorl.envs.config import TaskConfig
 from legged_cmorl.envs.env import LocomotionEnv
+from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
 from legged_cmorl.envs.observation import ObsTerm
 from legged_cmorl.envs.registration import register_gymnasium
 from legged_cmorl.envs.tasks import TASKS, CommandRanges, TaskSpec, list_tasks, resolve_config, task_spec
@@ -22,9 +27,14 @@ __all__ = ["make", "list_tasks", "task_spec", "LocomotionEnv", "ObsTerm", "TaskC
            "TASKS"]
 
 
-def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides: Any) -> LocomotionEnv:
+def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, **overrides: Any) -> Any:
     """Build `num_envs` batched envs of `task`; unknown tasks or override keys raise ValueError naming them."""
     from legged_cmorl.robots import load_robot
+
+    if is_mo_gymnasium_task(task):
+        from legged_cmorl.envs.mo_gymnasium import MoGymnasiumEnv
+
+        return MoGymnasiumEnv(task, num_envs=num_envs, seed=seed, **overrides)
 
     config = resolve_config(task, overrides)
     robot = load_robot(config.robot)

@@ -18,6 +18,8 @@ import json
 from collections.abc import Callable
 from typing import Any, TypeVar
 
+from legged_cmorl.envs.mo_gymnasium import TRAINING as MO_GYMNASIUM_TRAINING
+from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
 from legged_cmorl.envs.tasks import TASKS
 
 C = TypeVar("C")
@@ -25,7 +27,9 @@ C = TypeVar("C")
 
 def task_defaults(task: str) -> dict[str, Any]:
     """A copy of the task's training recipe (empty for a task without one, or an unknown task: that error belongs
-    to the env)."""
+    to the env). Every MO-Gymnasium task shares one (`envs.mo_gymnasium.TRAINING`)."""
+    if is_mo_gymnasium_task(task):
+        return dict(MO_GYMNASIUM_TRAINING)
     spec = TASKS.get(task)
     return dict(spec.training) if spec is not None else {}
 

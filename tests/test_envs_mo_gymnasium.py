@@ -1,0 +1,114 @@
+"""MO-Gymnasium envs as batched tasks (`make("mo-gymnasium:ENV_ID")`): the env contract, the costs, the errors,
+and two-iteration CoMOGA runs, on real MO-Gymnasium MuJoCo envs."""
+
+import gymnasium
+import mo_gymnasium
+import numpy as np
+import pytest
+from env_contract import check_contract
+
+from legged_cmorl.envs import make
+from legged_cmorl.runner.config import make_config
+from legged_cmorl.runner.session import Session
+from legged_cmorl.runner.task_defaults import task_defaults
+
+CHEETAH = "mo-gymnasium:mo-halfcheetah-v5"
+COSTLY = "test/CostlyCheetah-v0"  # an env that reports its own info["cost"]
+
+
+class CostlyCheetah(gymnasium.Wrapper):
+    """mo-halfcheetah-v5 with a Safety-Gymnasium style info["cost"]: 1 when the first action exceeds 0.5."""
+
+    def __init__(self, **kwargs):
+        super().__init__(mo_gymnasium.make("mo-halfcheetah-v5", **kwargs))
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "cost": float(action[0] > 0.5)}
+
+
+if COSTLY not in gymnasium.registry:
+    gymnasium.register(COSTLY, entry_point=CostlyCheetah, max_episode_steps=1000)
+
+
+@pytest.mark.parametrize("task", ["quadruped", CHEETAH])
+def test_env_contract(task):
+    if task == "quadruped":
+        exact = {"randomize": False, "resample_commands": False}
+        check_contract(lambda n, s: make(task, n, s), lambda n, s: make(task, n, s, episode_length_s=0.1, **exact))
+    else:
+        check_contract(lambda n, s: make(task, n, s, cost=["velocity"]),
+                       lambda n, s: make(task, n, s, env_kwargs={"max_episode_steps": 4}))
+
+
+def test_objectives_are_the_mo_env_reward_and_the_velocity_cost_is_safety_gymnasiums():
+    env = make(CHEETAH, 2, seed=3, cost="velocity")
+    assert env.objective_names == ("forward_velocity", "energy") and env.constraint_names == ("velocity",)
+    np.testing.assert_allclose(env.constraint_thresholds, [0.025])
+    plain = mo_gymnasium.make("mo-halfcheetah-v5")
+    np.testing.assert_array_equal(env.reset()[0], plain.reset(seed=3)[0].astype(np.float32))
+    rng = np.random.default_rng(0)
+    fast = 0
+    for _ in range(60):
+        a = rng.uniform(-1.5, 1.5, (2, env.action_dim)).astype(np.float32)
+        _, obj, cost, _, _, info = env.step(a)
+        _, reward, _, _, plain_info = plain.step(np.clip(a[0], -1, 1))  # actions are clipped to the box
+        np.testing.assert_allclose(obj[0], reward, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(cost[:, 0], (info["x_velocity"] > 3.2096).astype(np.float32))
+        fast += int(cost.sum())
+    assert env.overrides["cost"] == ["velocity"]
+
+
+def test_hopper_terminations_end_episodes_with_their_final_obs():
+    env = make("mo-gymnasium:mo-hopper-v5", 4, seed=0)
+    assert env.num_objectives == 3 and env.num_constraints == 0
+    env.reset()
+    rng = np.random.default_rng(1)
+    ended = 0
+    for _ in range(80):
+        obs, obj, cost, term, trunc, info = env.step(rng.uniform(-1, 1, (4, env.action_dim)).astype(np.float32))
+        assert cost.shape == (4, 0) and not trunc.any()
+        if term.any():
+            ended += int(term.sum())
+            assert not np.array_equal(info["final_obs"][term], obs[term])
+    assert ended > 0
+
+
+def test_info_cost_is_read_when_the_env_reports_one():
+    env = make(f"mo-gymnasium:{COSTLY}", 2, seed=0)
+    assert env.constraint_names == ("cost",) and env.overrides["cost"] == ["info"]
+    env.reset()
+    _, _, cost, _, _, _ = env.step(np.array([[1.0] + [0.0] * 5, [0.0] * 6], np.float32))
+    np.testing.assert_array_equal(cost, [[1.0], [0.0]])
+    assert make(f"mo-gymnasium:{COSTLY}", 1, cost=[]).num_constraints == 0
+
+
+@pytest.mark.parametrize(("task", "overrides", "message"), [
+    ("mo-gymnasium:mo-nonexistent-v0", {}, "MO-Gymnasium ids: .*mo-halfcheetah-v5"),
+    ("mo-gymnasium:Pendulum-v1", {}, "not a multi-objective env"),
+    ("mo-gymnasium:", {}, "ENV_ID"),
+    (CHEETAH, {"randomize": False}, "valid keys"),
+    (CHEETAH, {"cost": ["info"]}, "does not report"),
+    (CHEETAH, {"cost": ["speed"]}, "unknown cost 'speed'"),
+    ("mo-gymnasium:mo-reacher-v5", {"cost": ["velocity"]}, "Safety-Gymnasium limits"),
+    (CHEETAH, {"cost": ["velocity"], "cost_thresholds": [0.1, 0.2]}, "cost_thresholds"),
+])
+def test_clear_errors(task, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        make(task, 1, **overrides)
+
+
+@pytest.mark.parametrize("task", [CHEETAH, f"mo-gymnasium:{COSTLY}"])
+def test_two_comoga_iterations(tmp_path, task):
+    config = make_config([f"run.task={task}", "run.iterations=2", "run.num_envs=8", "run.steps_per_env=8",
+                          "comoga.num_groups=2", 'run.env_overrides.cost=["velocity"]' if task == CHEETAH else
+                          "run.seed=0"])
+    assert config.comoga.fall_cost == 0.0 and config.comoga.warmup_iterations == 0  # the MO-Gymnasium recipe
+    session = Session.new(config, tmp_path / "run")
+    assert session.run(progress=False) == 2
+    assert (tmp_path / "run" / "checkpoints" / "latest.pt").is_file()
+    assert session.trainer.env.num_constraints == 1
+
+
+def test_training_recipe():
+    assert task_defaults(CHEETAH) == {"warmup_iterations": 0, "fall_cost": 0.0}
