@@ -87,6 +87,7 @@ def test_info_cost_is_read_when_the_env_reports_one():
     ("mo-gymnasium:mo-nonexistent-v0", {}, "MO-Gymnasium ids: .*mo-halfcheetah-v5"),
     ("mo-gymnasium:Pendulum-v1", {}, "not a multi-objective env"),
     ("mo-gymnasium:", {}, "ENV_ID"),
+    ("mo-gymnasium:deep-sea-treasure-v0", {}, "needs Box action"),
     (CHEETAH, {"randomize": False}, "valid keys"),
     (CHEETAH, {"cost": ["info"]}, "does not report"),
     (CHEETAH, {"cost": ["speed"]}, "unknown cost 'speed'"),
@@ -112,3 +113,14 @@ def test_two_comoga_iterations(tmp_path, task):
 
 def test_training_recipe():
     assert task_defaults(CHEETAH) == {"warmup_iterations": 0, "fall_cost": 0.0}
+
+
+def test_tasks_cli_lists_the_spelling(capsys):
+    import json
+
+    from legged_cmorl.cli import main
+
+    assert main(["tasks", "--json"]) == 0
+    mo = json.loads(capsys.readouterr().out)["mo_gymnasium"]
+    assert mo["task"] == "mo-gymnasium:ENV_ID" and "mo-halfcheetah-v5" in mo["registered_ids"]
+    assert mo["velocity_limits"]["mo-halfcheetah"] == 3.2096 and mo["costs"] == ["info", "velocity"]

@@ -1,5 +1,6 @@
 """`legged-cmorl tasks`: list the tasks with their robot, objectives, constraints, per-step thresholds and the
-training settings that differ from the defaults for them (`runner.task_defaults`).
+training settings that differ from the defaults for them (`runner.task_defaults`), then how to name an MO-Gymnasium
+env as a task ("mo-gymnasium:ENV_ID", its costs and the ids MO-Gymnasium registers).
 
 Reads the task declarations and robot specs only (no physics is compiled), so it answers instantly.
 """
@@ -9,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from legged_cmorl.envs import mo_gymnasium
+from legged_cmorl.envs.mo_costs import COST_NAMES, DEFAULT_THRESHOLD, VELOCITY_LIMITS
 from legged_cmorl.envs.tasks import TASKS
 from legged_cmorl.envs.terms import OBJECTIVE_BOUNDS, OBJECTIVES
 from legged_cmorl.runner.task_defaults import task_defaults
@@ -46,10 +49,29 @@ def describe(task: str) -> dict:
     }
 
 
+def describe_mo_gymnasium() -> dict:
+    """The "mo-gymnasium:ENV_ID" spelling, its override keys, costs and the registered ids (None without the
+    package)."""
+    try:
+        ids: list[str] | None = mo_gymnasium.registered_ids()
+    except ValueError:
+        ids = None
+    return {
+        "task": f"{mo_gymnasium.PREFIX}ENV_ID",
+        "overrides": list(mo_gymnasium.OVERRIDE_KEYS),
+        "costs": list(COST_NAMES),
+        "velocity_limits": {family: limit for family, (limit, _) in VELOCITY_LIMITS.items()},
+        "default_threshold": DEFAULT_THRESHOLD,
+        "training_defaults": dict(mo_gymnasium.TRAINING),
+        "registered_ids": ids,
+    }
+
+
 def main(args: argparse.Namespace) -> int:
     tasks = [describe(t) for t in TASKS]
+    mo = describe_mo_gymnasium()
     if args.json:
-        print(json.dumps({"tasks": tasks}))
+        print(json.dumps({"tasks": tasks, "mo_gymnasium": mo}))
         return 0
     for t in tasks:
         print(f"{t['task']}  (robot {t['robot']}, {t['joints']} joints, {t['episode_length_s']:g} s episodes at "
@@ -70,4 +92,12 @@ def main(args: argparse.Namespace) -> int:
               f"{c['stand_fraction']:.0%} told to stand")
         if t["training_defaults"]:
             print("  trains with: " + ", ".join(f"{k}={v}" for k, v in t["training_defaults"].items()))
+    print(f"{mo['task']}  (any MO-Gymnasium env with Box spaces; docs/mo-gymnasium.md)")
+    print("  objectives: the env's reward vector; costs (--set 'run.env_overrides.cost=[...]'): info (the env's "
+          f"info['cost']), velocity (Safety-Gymnasium's limit), per-step threshold {mo['default_threshold']:g} "
+          "unless run.env_overrides.cost_thresholds says otherwise")
+    print("    velocity limits (m/s): " + ", ".join(f"{f} {v:g}" for f, v in mo["velocity_limits"].items()))
+    print("  trains with: " + ", ".join(f"{k}={v}" for k, v in mo["training_defaults"].items()))
+    ids = mo["registered_ids"]
+    print("  ids: " + (", ".join(ids) if ids is not None else "(pip install 'legged-cmorl[mo-gymnasium]')"))
     return 0

@@ -22,10 +22,12 @@ VELOCITY_LIMITS: dict[str, tuple[float, bool]] = {
     "mo-halfcheetah": (3.2096, False),
     "mo-hopper": (0.7402, False),
     "mo-hopper-2obj": (0.7402, False),
+    "mo-hopper-2d": (0.7402, False),
     "mo-walker2d": (2.3415, False),
     "mo-swimmer": (0.2282, False),
     "mo-ant": (2.6222, True),
     "mo-ant-2obj": (2.6222, True),
+    "mo-ant-2d": (2.6222, True),
     "mo-humanoid": (1.4149, True),
 }
 DEFAULT_THRESHOLD = 0.025  # per step: 25 per 1000-step episode

@@ -44,12 +44,17 @@ OBJECTIVE_NAMES: dict[str, tuple[str, ...]] = {
     "mo-halfcheetah": ("forward_velocity", "energy"),
     "mo-hopper": ("forward_velocity", "jump_height", "energy"),
     "mo-hopper-2obj": ("forward_velocity", "jump_height"),
+    "mo-hopper-2d": ("forward_velocity", "jump_height"),
     "mo-walker2d": ("forward_velocity", "energy"),
     "mo-swimmer": ("forward_velocity", "energy"),
     "mo-humanoid": ("forward_velocity", "energy"),
     "mo-ant": ("x_velocity", "y_velocity", "energy"),
     "mo-ant-2obj": ("x_velocity", "y_velocity"),
+    "mo-ant-2d": ("x_velocity", "y_velocity"),
 }
+# The hypervolume reference point morl-baselines evaluates these families with: -100 per objective, on discounted
+# (gamma 0.99) vector returns (its CAPQL, MORL/D and MOPAC MuJoCo examples and its CAPQL training script).
+REFERENCE_POINTS: dict[str, float] = {family: -100.0 for family in OBJECTIVE_NAMES}
 
 
 def is_mo_gymnasium_task(task: str) -> bool:
@@ -61,6 +66,12 @@ def env_id_of(task: str) -> str:
     if not env_id:
         raise ValueError(f"task: expected {PREFIX}ENV_ID (a registered MO-Gymnasium id), got {task!r}")
     return env_id
+
+
+def reference_point(task: str, num_objectives: int) -> np.ndarray | None:
+    """morl-baselines' hypervolume reference point [N] for the task's family, None where it states none."""
+    value = REFERENCE_POINTS.get(env_family(env_id_of(task)))
+    return None if value is None else np.full(num_objectives, value, dtype=np.float64)
 
 
 def _import_mo_gymnasium() -> Any:
@@ -116,6 +127,12 @@ def _probe(env_id: str, env_kwargs: dict[str, Any]) -> tuple[Any, dict[str, Any]
         env.close()
         raise ValueError(f"task: {PREFIX}{env_id} is not a multi-objective env (no reward_space); MO-Gymnasium ids: "
                          f"{', '.join(registered_ids())}")
+    spaces = {"action": env.action_space, "observation": env.observation_space}
+    discrete = [name for name, space in spaces.items() if not isinstance(space, gymnasium.spaces.Box)]
+    if discrete:
+        env.close()
+        raise ValueError(f"task: {PREFIX}{env_id}: the trainer's Gaussian policy needs Box {' and '.join(discrete)} "
+                         f"spaces, got {', '.join(type(spaces[n]).__name__ for n in discrete)}")
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
     env.close()
