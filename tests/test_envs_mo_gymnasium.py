@@ -91,7 +91,7 @@ def test_info_cost_is_read_when_the_env_reports_one():
     (CHEETAH, {"randomize": False}, "valid keys"),
     (CHEETAH, {"cost": ["info"]}, "does not report"),
     (CHEETAH, {"cost": ["speed"]}, "unknown cost 'speed'"),
-    ("mo-gymnasium:mo-reacher-v5", {"cost": ["velocity"]}, "Safety-Gymnasium limits"),
+    ("mo-gymnasium:mo-mountaincarcontinuous-v0", {"cost": ["velocity"]}, "Safety-Gymnasium limits"),
     (CHEETAH, {"cost": ["velocity"], "cost_thresholds": [0.1, 0.2]}, "cost_thresholds"),
 ])
 def test_clear_errors(task, overrides, message):
