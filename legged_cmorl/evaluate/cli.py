@@ -3,9 +3,11 @@
 Writes RUN_DIR/eval/{front.json, front.png, constraints.png} and the tracking evaluation {tracking.json,
 tracking.png} (achieved against commanded velocity on the task's command grid, falls, power, cost of transport;
 with --randomize also tracking_randomized.*), and prints a table (or, with --json, the front document).
-Without RUN_DIR it scores the policy shipped for --task; a policy inside the installed package (the shipped ones)
-is never written into: its default output is runs/shipped-<task>/eval in the current folder, and an --out inside
-the package is refused.
+A run on an MO-Gymnasium task ("mo-gymnasium:ENV_ID") is scored on whole episodes as morl-baselines scores it
+(discounted returns, hypervolume above the env's reference point or --ref-point); the tracking evaluation, which
+needs velocity commands, is skipped with a note. Without RUN_DIR it scores the policy shipped for --task; a policy
+inside the installed package (the shipped ones) is never written into: its default output is
+runs/shipped-<task>/eval in the current folder, and an --out inside the package is refused.
 """
 
 from __future__ import annotations
@@ -30,6 +32,18 @@ def _command(text: str) -> list[float]:
     return values
 
 
+def _point(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+# Flags that set the legged tasks' commands, randomisation or tracking evaluation: refused for MO-Gymnasium runs.
+LEGGED_ONLY = {"command": "--command", "stand_share": "--stand-share", "domain_randomization": "--domain-randomization",
+               "randomize": "--randomize", "robots": "--robots"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", nargs="?", default=None,
                         help="a run folder (its checkpoints/latest.pt) or a .pt file (default: the shipped policy)")
@@ -41,7 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int_in_range(1), default=4,
                         help="walking episodes per preference, one fixed command each (default 4); a stand episode "
                              "is added at --stand-share")
-    parser.add_argument("--horizon", type=float, default=10.0, help="seconds per episode (default 10)")
+    parser.add_argument("--horizon", type=float, default=None,
+                        help="seconds per episode (default 10; MO-Gymnasium tasks: the env's whole episode)")
+    parser.add_argument("--ref-point", type=_point, default=None, metavar="R1,R2,...",
+                        help="MO-Gymnasium tasks: the hypervolume reference point on discounted returns (default "
+                             "morl-baselines' for the env, -100 per objective for the MuJoCo envs)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of the env batch and the command set")
     parser.add_argument("--gamma", type=float, default=None,
                         help="discount of the reported discounted returns (default: the run's, else 0.99)")
@@ -83,6 +101,7 @@ def output_folder(run_dir: Path | None, task: str, out: Path | None) -> Path:
 def main(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
     from legged_cmorl.evaluate.evaluation import evaluate, evaluate_tracking_grid, write_outputs, write_tracking
     from legged_cmorl.evaluate.report import format_table
     from legged_cmorl.evaluate.rollout import RolloutConfig, domain_randomization_overrides
@@ -103,20 +122,32 @@ def main(args: argparse.Namespace) -> int:
         else:
             subject = subject_from_run(source)
         out_dir = output_folder(subject.run_dir, subject.task, args.out)
+        mo = is_mo_gymnasium_task(subject.task)
+        if mo:
+            given = [flag for key, flag in LEGGED_ONLY.items() if getattr(args, key) not in (None, False)]
+            if given:
+                raise ValueError(f"{', '.join(given)}: for the legged tasks only ({subject.task} has no commands)")
+        elif args.ref_point is not None:
+            raise ValueError("--ref-point: for MO-Gymnasium tasks only (legged tasks use fixed per-step bounds)")
         commands = None
         episodes = args.episodes
         if args.command:
             commands = np.asarray(args.command, dtype=np.float32)
             episodes = len(commands)
         gamma = args.gamma if args.gamma is not None else (subject.gamma or RolloutConfig.gamma)
+        if mo:  # morl-baselines' discount, whole episodes, nothing to switch off
+            gamma = args.gamma if args.gamma is not None else 0.99
+            horizon, overrides = args.horizon, {}
+        else:
+            horizon = 10.0 if args.horizon is None else args.horizon
+            overrides = domain_randomization_overrides(args.domain_randomization)
         config = RolloutConfig(
-            episodes=episodes, horizon_s=args.horizon, seed=args.seed, gamma=gamma, max_envs=args.max_envs,
-            env_overrides=domain_randomization_overrides(args.domain_randomization), commands=commands,
-            stand_share=args.stand_share,
+            episodes=episodes, horizon_s=horizon, seed=args.seed, gamma=gamma, max_envs=args.max_envs,
+            env_overrides=overrides, commands=commands, stand_share=args.stand_share,
         )
-        report = evaluate(subject, grid=args.grid, config=config)
+        report = evaluate(subject, grid=args.grid, config=config, reference_point=args.ref_point)
         paths = write_outputs(report, out_dir)
-        tracking = [("tracking", TrackingConfig(robots=args.robots or 1, seed=args.seed))]
+        tracking = [] if mo else [("tracking", TrackingConfig(robots=args.robots or 1, seed=args.seed))]
         if args.randomize:
             tracking.append(("tracking_randomized",
                              TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True)))
@@ -128,6 +159,10 @@ def main(args: argparse.Namespace) -> int:
     except (CheckpointError, ValueError) as exc:
         print(f"legged-cmorl eval: error: {exc}", file=sys.stderr)
         return 2
+    if mo:
+        print(f"note: tracking evaluation skipped ({subject.task} has no velocity commands); points are discounted "
+              f"returns (gamma {gamma:g}) of whole episodes, hypervolume above {report['reference_point']}",
+              file=sys.stderr)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -136,6 +171,6 @@ def main(args: argparse.Namespace) -> int:
             print(f"{stem} (achieved velocity on the task's command grid, per preference):")
             print(format_tracking_summary(doc))
         print("wrote " + ", ".join(str(p) for p in paths.values()))
-        if subject.run_dir is not None and out_dir == subject.run_dir / "eval":
+        if subject.run_dir is not None and out_dir == subject.run_dir / "eval" and not mo:
             print(f"next: legged-cmorl explore {shlex.quote(str(subject.run_dir))}  # the front beside the live robot")
     return 0

@@ -96,6 +96,22 @@ def hypervolume(normalized: np.ndarray) -> float:
     return float(HV(ref_point=np.ones(num_objectives))(1.0 - normalized))
 
 
+def hypervolume_from(points: np.ndarray, reference_point: np.ndarray) -> float:
+    """Volume dominated by the (maximised, unnormalised) points above `reference_point` [N]: the hypervolume of
+    MO-Gymnasium / morl-baselines (`morl_baselines.common.performance_indicators.hypervolume`); points not strictly
+    above the reference point in every objective add nothing."""
+    points = _as_points(points, "points")
+    ref = np.asarray(reference_point, dtype=np.float64)
+    if ref.shape != (points.shape[1],) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"reference_point: expected {points.shape[1]} finite numbers, got {ref.tolist()}")
+    above = points[np.all(points > ref, axis=1)]
+    if above.shape[0] == 0:
+        return 0.0
+    from pymoo.indicators.hv import HV
+
+    return float(HV(ref_point=-ref)(-above))
+
+
 def sparsity(front: np.ndarray) -> float | None:
     """Sparsity of a front (PG-MORL, Xu et al. 2020), lower is better:
 

@@ -139,6 +139,10 @@ def front_figure(report: dict[str, Any]) -> plt.Figure:
     range (`_label_points`). N > 2 objectives: one panel per pair."""
     w, j, _, _, feasible, front = _arrays(report)
     names = report["objective_names"]
+    returns = report.get("reference_point") is not None  # MO-Gymnasium: the front is on discounted returns
+    if returns:
+        j = np.array([p["discounted_objectives"] for p in report["points"]], dtype=np.float64)
+    unit = "discounted return" if returns else "mean per step"
     pairs = list(itertools.combinations(range(j.shape[1]), 2)) or [(0, 0)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(6.4 * len(pairs), 5.2), squeeze=False, dpi=DPI)
     norm = matplotlib.colors.Normalize(0.0, 1.0)
@@ -155,8 +159,8 @@ def front_figure(report: dict[str, Any]) -> plt.Figure:
         if front.any():
             ax.scatter(j[front, a], j[front, b], s=RING_SIZE, facecolors="none", edgecolors="crimson", linewidths=1.4,
                        label="CP front", zorder=4)
-        ax.set_xlabel(f"{names[a]} (mean per step)")
-        ax.set_ylabel(f"{names[b]} (mean per step)")
+        ax.set_xlabel(f"{names[a]} ({unit})")
+        ax.set_ylabel(f"{names[b]} ({unit})")
         ax.margins(0.15)  # room for the preference labels
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))  # long tick labels of close points overlap
         ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(6))

@@ -7,6 +7,11 @@ walking commands alone are kept beside them (`walking_costs`, `walking_feasible`
 under `episodes`. Feasibility is judged on those means (the CMDP constraint is on an expectation), with the margin
 threshold - cost kept per constraint so a reader can see by how much. Format: docs/contracts.md "Evaluation
 output"; keys beyond the contract are documented in docs/evaluation.md.
+
+With a `reference_point` (MO-Gymnasium tasks, whose rewards have no fixed bounds) the front and its metrics follow
+morl-baselines instead: points are the discounted returns (`discounted_objectives`), unnormalised; hypervolume is
+taken above the reference point, expected utility is the grid's mean of max w . return over the front, sparsity is
+on the returns; `objectives_normalized` is None.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from legged_cmorl.evaluate.metrics import (
     cp_front_mask,
     expected_utility,
     hypervolume,
+    hypervolume_from,
     normalize,
     own_utility,
     sparsity,
@@ -41,13 +47,14 @@ def build_report(
     objective_names: Sequence[str],
     constraint_names: Sequence[str],
     thresholds: np.ndarray,
-    objective_min: np.ndarray,
-    objective_max: np.ndarray,
+    objective_min: np.ndarray | None,
+    objective_max: np.ndarray | None,
     cost_max: np.ndarray,
     bounds_source: str,
     grid: int,
     seed: int,
     subject: dict[str, Any] | None = None,
+    reference_point: np.ndarray | None = None,
 ) -> dict[str, Any]:
     thresholds = np.asarray(thresholds, dtype=np.float64)
     weights = np.asarray(rollout.episode_weights, dtype=np.float64)
@@ -69,10 +76,15 @@ def build_report(
     walking_feasible = np.all(walking_costs <= thresholds, axis=1)
     margins = constraint_margins(costs, thresholds)
     feasible = np.all(margins >= 0.0, axis=1)
-    on_front = cp_front_mask(objectives, costs, thresholds)
-    normalized = normalize(objectives, objective_min, objective_max)
-    front_normalized = normalized[on_front]
     preferences = rollout.preferences
+    if reference_point is None:  # fixed per-step bounds: normalised per-step means
+        normalized = normalize(objectives, objective_min, objective_max)
+        scored = normalized
+    else:  # morl-baselines: raw discounted returns above a reference point
+        normalized = None
+        scored = mean(rollout.discounted_objectives)
+    on_front = cp_front_mask(scored, costs, thresholds)
+    front_scored = scored[on_front]
     horizon = rollout.horizon_steps
     discount_sum = horizon if rollout.gamma == 1.0 else (1.0 - rollout.gamma**horizon) / (1.0 - rollout.gamma)
 
@@ -89,8 +101,8 @@ def build_report(
             "costs_std": _floats(std(rollout.costs)[p]),
             "walking_costs": _floats(walking_costs[p]) if any_walking else None,
             "walking_feasible": bool(walking_feasible[p]) if any_walking else None,
-            "objectives_normalized": _floats(normalized[p]),
-            "utility": float(preferences[p] @ normalized[p]),
+            "objectives_normalized": None if normalized is None else _floats(normalized[p]),
+            "utility": float(preferences[p] @ scored[p]),
             "discounted_objectives": _floats(mean(rollout.discounted_objectives)[p]),
             "discounted_costs": _floats(mean(rollout.discounted_costs)[p]),
             "fall_rate": float(mean(rollout.fell)[p]),
@@ -105,10 +117,11 @@ def build_report(
         })
 
     metrics = {
-        "hypervolume": hypervolume(front_normalized),
-        "sparsity": sparsity(front_normalized),
-        "expected_utility": expected_utility(preferences, front_normalized),
-        "own_utility": own_utility(preferences, normalized, feasible),
+        "hypervolume": (hypervolume(front_scored) if reference_point is None
+                        else hypervolume_from(front_scored, reference_point)),
+        "sparsity": sparsity(front_scored),
+        "expected_utility": expected_utility(preferences, front_scored),
+        "own_utility": own_utility(preferences, scored, feasible),
         "front_size": int(on_front.sum()),
         "feasible_fraction": float(feasible.mean()),
         "walking_feasible_fraction": float(walking_feasible.mean()) if any_walking else None,
@@ -121,8 +134,10 @@ def build_report(
         "objective_names": list(objective_names),
         "constraint_names": list(constraint_names),
         "thresholds": _floats(thresholds),
-        "objective_bounds": {"min": _floats(objective_min), "max": _floats(objective_max), "source": bounds_source},
-        "cost_bounds": {"max": _floats(cost_max)},
+        "objective_bounds": {"min": None if objective_min is None else _floats(objective_min),
+                             "max": None if objective_max is None else _floats(objective_max), "source": bounds_source},
+        "reference_point": None if reference_point is None else _floats(reference_point),
+        "cost_bounds": {"max": [x if np.isfinite(x) else None for x in _floats(cost_max)]},  # None: unbounded
         "discounted_thresholds": _floats(thresholds * discount_sum),
         "points": points,
         "metrics": metrics,
@@ -144,15 +159,19 @@ def build_report(
 
 
 def format_table(report: dict[str, Any]) -> str:
-    """A fixed-width table of the grid for the terminal, then the metrics on one line."""
+    """A fixed-width table of the grid for the terminal, then the metrics on one line. With a reference point the
+    objective columns are the discounted returns the metrics use."""
     obj_names, con_names = report["objective_names"], report["constraint_names"]
-    headers = ["w"] + list(obj_names) + [f"{n}<={t:.3g}" for n, t in zip(con_names, report["thresholds"])]
+    returns = report.get("reference_point") is not None
+    key = "discounted_objectives" if returns else "objectives"
+    headers = ["w"] + [f"{n} (return)" if returns else n for n in obj_names]
+    headers += [f"{n}<={t:.3g}" for n, t in zip(con_names, report["thresholds"])]
     headers += ["falls", "feas", "front"]
     rows = []
     for point in report["points"]:
         rows.append(
             ["(" + ", ".join(f"{x:.2f}" for x in point["preference"]) + ")"]
-            + [f"{x:.4f}" for x in point["objectives"]] + [f"{x:.4f}" for x in point["costs"]]
+            + [f"{x:.4f}" for x in point[key]] + [f"{x:.4f}" for x in point["costs"]]
             + [f"{point['fall_rate']:.2f}", "yes" if point["feasible"] else "no", "*" if point["on_front"] else ""]
         )
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]

@@ -18,6 +18,11 @@ rejected action, a physics blow-up) the robot is counted as down for the rest of
 step scores the objectives' lower bounds and the costs' upper bounds (`legged_cmorl.evaluate.bounds`). Simply
 averaging over the steps survived would reward a policy that falls at once — its few steps could look cheap and
 safe — and stepping on in the auto-reset episode would hide the fall. Falls are counted as well.
+
+Envs without velocity commands (MO-Gymnasium tasks, `legged_cmorl.envs.mo_gymnasium`) run `episodes` seeded
+episodes per preference, weighted equally, with no evaluation overrides (`base_overrides={}`); their "fallen"
+values are zeros (nothing is earned or paid after an episode ends) and `horizon_s=None` runs the env's whole
+episode, so the discounted sums are the episodes' discounted returns.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ EVAL_OVERRIDES: dict[str, Any] = {"resample_commands": False, "randomize": False
 @dataclass
 class RolloutConfig:
     episodes: int = 4  # per preference; episode e has command e of the fixed command set
-    horizon_s: float = 10.0  # capped at the env's max_episode_steps
+    horizon_s: float | None = 10.0  # capped at the env's max_episode_steps; None: the env's whole episode
     seed: int = 0
     gamma: float = 0.99  # for the discounted returns reported beside the per-step means
     max_envs: int = 1024  # envs per batch; larger grids run in chunks
@@ -49,7 +54,7 @@ class RolloutConfig:
     def validate(self) -> None:
         if not isinstance(self.episodes, (int, np.integer)) or self.episodes < 1:
             raise ValueError(f"episodes: expected an integer >= 1, got {self.episodes!r}")
-        if not np.isfinite(self.horizon_s) or self.horizon_s <= 0:
+        if self.horizon_s is not None and (not np.isfinite(self.horizon_s) or self.horizon_s <= 0):
             raise ValueError(f"horizon_s: expected a positive number of seconds, got {self.horizon_s!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma: expected a discount in (0, 1], got {self.gamma!r}")
@@ -101,7 +106,13 @@ def _walking(env: Any, commands: np.ndarray) -> np.ndarray:
 
 
 def command_set(env: Any, config: RolloutConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(commands [E, 3], episode weights [E], walking [E]) of an evaluation; see the module docstring."""
+    """(commands [E, 3], episode weights [E], walking [E]) of an evaluation; see the module docstring. An env
+    without commands (no `command_ranges`) gets E empty commands [E, 0], weighted equally."""
+    if not hasattr(env, "command_ranges"):
+        if config.commands is not None or config.stand_share:
+            raise ValueError("commands / stand_share: this task has no velocity commands")
+        return (np.zeros((config.episodes, 0), dtype=np.float32), np.full(config.episodes, 1.0 / config.episodes),
+                np.ones(config.episodes, dtype=bool))
     if config.commands is not None:
         commands = _validate_commands(config.commands, config.episodes)
         weights = np.full(len(commands), 1.0 / len(commands))
@@ -130,17 +141,20 @@ def rollout_grid(
     fallen_objectives: np.ndarray,
     fallen_costs: np.ndarray,
     config: RolloutConfig,
+    base_overrides: dict[str, Any] | None = None,
 ) -> GridRollout:
     """Roll `policy` out at every preference row on every command of `command_set` (the `config.episodes` walking
     ones and, by default, the stand episode); see the module docstring.
 
     `make_env(num_envs, seed, **overrides)` builds the task env; `fallen_*` are the per-step values of a robot that
-    is down (lower objective bounds, upper cost bounds).
+    is down (lower objective bounds, upper cost bounds). `base_overrides` (default `EVAL_OVERRIDES`) go under
+    `config.env_overrides`.
     """
     config.validate()
     preferences = np.asarray(preferences, dtype=np.float32)
     num_points = preferences.shape[0]
-    overrides = {**EVAL_OVERRIDES, **config.env_overrides}
+    base = EVAL_OVERRIDES if base_overrides is None else base_overrides
+    overrides = {**base, **config.env_overrides}
     # the command set (and so the episode count) is known once the task's env exists: a one-env probe
     probe = make_env(num_envs=1, seed=config.seed, **overrides)
     commands, weights, walking = command_set(probe, config)
@@ -154,7 +168,9 @@ def rollout_grid(
         chunk_w = preferences[start : start + points_per_chunk]
         env = make_env(num_envs=len(chunk_w) * episodes, seed=config.seed + chunk_index, **overrides)
         if not meta:
-            horizon = min(int(round(config.horizon_s / env.control_dt)), int(env.max_episode_steps))
+            horizon = int(env.max_episode_steps)
+            if config.horizon_s is not None:
+                horizon = min(int(round(config.horizon_s / env.control_dt)), horizon)
             if preferences.shape[1] != env.num_objectives:
                 raise ValueError(f"preferences: expected {env.num_objectives} columns (the task's objectives), "
                                  f"got {preferences.shape[1]}")
@@ -189,11 +205,12 @@ def _rollout_chunk(
     batch = num_points * episodes
     w = np.repeat(preferences, episodes, axis=0)  # row p * E + e
     obs = env.reset()
-    env.set_commands(np.tile(commands, (num_points, 1)))
-    # Commands are part of the observation: rebuild it after setting them (envs without `observe` would show
-    # the reset's commands for the first step only).
-    if hasattr(env, "observe"):
-        obs = env.observe()
+    if commands.shape[1]:
+        env.set_commands(np.tile(commands, (num_points, 1)))
+        # Commands are part of the observation: rebuild it after setting them (envs without `observe` would show
+        # the reset's commands for the first step only).
+        if hasattr(env, "observe"):
+            obs = env.observe()
 
     fallen_obj = np.asarray(fallen_objectives, dtype=np.float64)
     fallen_cost = np.asarray(fallen_costs, dtype=np.float64)

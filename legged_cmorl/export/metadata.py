@@ -6,6 +6,9 @@ limit, control/physics dt, the observation layout with each term's definition, c
 constraints and thresholds, and where the policy came from (run id, iteration). The same document is attached to
 policy.onnx as metadata_props, one entry per top-level key with a JSON-encoded value (`onnx_metadata`), so a
 runtime that only has the .onnx file can still recover it: `{k: json.loads(v)}` equals policy.json.
+
+A task without a robot (an MO-Gymnasium env, "mo-gymnasium:ENV_ID") gets the sections that describe it and no
+more: control (its action box), observation (the env's own vector), task, preference, onnx, training.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from __future__ import annotations
 import json
 import math
 from typing import Any
+
+import numpy as np
 
 POLICY_FORMAT = "legged-cmorl-policy/1"
 
@@ -72,8 +77,74 @@ def observation_layout(env: Any) -> dict[str, Any]:
             "terms": terms}
 
 
+def action_mapping(env: Any, overrides: dict[str, Any] | None = None) -> tuple[list[float], float, float | None]:
+    """(default_pose, action_scale, action_clip) of the deployable graph's joint_targets output: the robot's for a
+    legged task; for an env without a robot (MO-Gymnasium) zeros, 1 and the bound of a symmetric, uniform action box
+    (None, no clip, for any other box), so the output is the action the env applies."""
+    if hasattr(env, "robot"):
+        clip = (overrides or env.overrides)["action_clip"]
+        return list(env.robot.default_pose), float(env.robot.action_scale), float(clip)
+    low, high = np.asarray(env.action_low, dtype=np.float64), np.asarray(env.action_high, dtype=np.float64)
+    symmetric = bool(np.all(low == -high) and np.all(high == high[0]) and np.isfinite(high[0]))
+    return [0.0] * int(env.action_dim), 1.0, float(high[0]) if symmetric else None
+
+
+def env_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
+    """policy.json of a task without a robot (an MO-Gymnasium env): no robot, termination, gait or commands
+    sections; the observation is the env's own vector, the actions its action box."""
+    _, _, clip = action_mapping(env)
+    doc = {
+        "format": POLICY_FORMAT,
+        "control": {
+            "control_dt": float(env.control_dt),
+            "action_low": _floats(env.action_low),
+            "action_high": _floats(env.action_high),
+            "actions_are": "the env's actions; the env clips them to [action_low, action_high]",
+            "joint_targets_are": ("the actions clipped to the action box (what the env applies)" if clip is not None
+                                  else "the actions, unclipped (clip them to the action box)"),
+        },
+        "observation": {"dim": int(env.obs_dim), "formula": "the env's own observation vector, raw"},
+        "task": {
+            "name": env.task,
+            "overrides": json.loads(json.dumps(dict(env.overrides))),
+            "objective_names": list(env.objective_names),
+            "constraint_names": list(env.constraint_names),
+            "constraint_thresholds": _floats(env.constraint_thresholds),
+            "thresholds_are": "per-step mean cost limits",
+            "max_episode_steps": int(env.max_episode_steps),
+        },
+    }
+    doc.update(_shared_sections(meta))
+    _check_consistent(doc, meta)
+    return doc
+
+
+def _shared_sections(meta: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "preference": {
+            "dim": int(meta["num_objectives"]),
+            "names": list(meta["objective_names"]),
+            "constraint": "non-negative, sums to 1 (one weight per objective, in names order)",
+        },
+        "onnx": {
+            "inputs": {"obs": ["batch", int(meta["obs_dim"])], "preference": ["batch", int(meta["num_objectives"])]},
+            "outputs": {"actions": ["batch", int(meta["action_dim"])],
+                        "joint_targets": ["batch", int(meta["action_dim"])]},
+            "normaliser": "baked in: feed raw (scaled) observations",
+        },
+        "training": {
+            "run_id": str(meta["run_id"]),
+            "iteration": int(meta["iteration"]),
+            "algo": str(meta["algo"]),
+            "checkpoint": str(meta.get("_path", "")),
+        },
+    }
+
+
 def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
     """The policy.json document (plain JSON types) for checkpoint metadata `meta` and the env of its task."""
+    if not hasattr(env, "robot"):
+        return env_policy_json(meta, env)
     robot = env.robot
     decimation = env.control_dt / env.physics_dt
     if abs(decimation - round(decimation)) > 1e-6:
@@ -147,31 +218,15 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
             "thresholds_are": "per-step mean cost limits",
             "max_episode_steps": int(env.max_episode_steps),
         },
-        "preference": {
-            "dim": int(meta["num_objectives"]),
-            "names": list(meta["objective_names"]),
-            "constraint": "non-negative, sums to 1 (one weight per objective, in names order)",
-        },
-        "onnx": {
-            "inputs": {"obs": ["batch", int(meta["obs_dim"])], "preference": ["batch", int(meta["num_objectives"])]},
-            "outputs": {"actions": ["batch", int(meta["action_dim"])],
-                        "joint_targets": ["batch", int(meta["action_dim"])]},
-            "normaliser": "baked in: feed raw (scaled) observations",
-        },
-        "training": {
-            "run_id": str(meta["run_id"]),
-            "iteration": int(meta["iteration"]),
-            "algo": str(meta["algo"]),
-            "checkpoint": str(meta.get("_path", "")),
-        },
     }
+    doc.update(_shared_sections(meta))
     _check_consistent(doc, meta)
     return doc
 
 
 def _check_consistent(doc: dict[str, Any], meta: dict[str, Any]) -> None:
     """Fail at export time, not on the robot: names and sizes must agree between checkpoint, env and robot."""
-    n_joints = len(doc["robot"]["joint_names"])
+    n_joints = len(doc["robot"]["joint_names"]) if "robot" in doc else int(meta["action_dim"])
     if n_joints != int(meta["action_dim"]):
         raise PolicyJsonError(f"robot.joint_names: {n_joints} joints but the policy has {meta['action_dim']} actions")
     if doc["task"]["objective_names"] != list(meta["objective_names"]):
