@@ -99,16 +99,19 @@ def test_clear_errors(task, overrides, message):
         make(task, 1, **overrides)
 
 
-@pytest.mark.parametrize("task", [CHEETAH, f"mo-gymnasium:{COSTLY}"])
-def test_two_comoga_iterations(tmp_path, task):
+@pytest.mark.parametrize(("task", "items", "m"), [
+    (CHEETAH, ['run.env_overrides.cost=["velocity"]'], 1),
+    (f"mo-gymnasium:{COSTLY}", [], 1),  # info["cost"], found by itself
+    ("mo-gymnasium:mo-hopper-v5", [], 0),  # no constraint at all; terminations
+])
+def test_two_iterations(tmp_path, task, items, m):
     config = make_config([f"run.task={task}", "run.iterations=2", "run.num_envs=8", "run.steps_per_env=8",
-                          "comoga.num_groups=2", 'run.env_overrides.cost=["velocity"]' if task == CHEETAH else
-                          "run.seed=0"])
+                          "comoga.num_groups=2", *items])
     assert config.comoga.fall_cost == 0.0 and config.comoga.warmup_iterations == 0  # the MO-Gymnasium recipe
     session = Session.new(config, tmp_path / "run")
     assert session.run(progress=False) == 2
     assert (tmp_path / "run" / "checkpoints" / "latest.pt").is_file()
-    assert session.trainer.env.num_constraints == 1
+    assert session.trainer.env.num_constraints == m
 
 
 def test_training_recipe():

@@ -202,14 +202,14 @@ class ComogaUpdater:
             obs_n = self.actor.normalize(obs)
         obj_adv = adv["adv_r"][:, part].reshape(-1, adv["adv_r"].shape[-1])
         obj_adv = (obj_adv - obj_adv.mean(0)) / (obj_adv.std(0) + 1e-8)
-        cost_adv = adv["adv_c"][:, part].reshape(-1, adv["adv_c"].shape[-1])
+        cost_adv = adv["adv_c"][:, part].flatten(0, 1)  # flatten, not reshape(-1, M): M may be 0
         cost_adv = cost_adv - cost_adv.mean(0)
         return GroupData(
             preference=preference, obs=obs, obs_n=obs_n,
             actions=rollout.actions[:, part].reshape(-1, rollout.actions.shape[-1]),
             obj_adv=obj_adv, cost_adv=cost_adv,
-            mean_costs=rollout.costs[:, part].reshape(-1, rollout.costs.shape[-1]).mean(0),
-            cost_value=adv["ret_c"][:, part].reshape(-1, adv["ret_c"].shape[-1]).mean(0),
+            mean_costs=rollout.costs[:, part].flatten(0, 1).mean(0),
+            cost_value=adv["ret_c"][:, part].flatten(0, 1).mean(0),
             mean_objectives=rollout.objectives[:, part].reshape(-1, rollout.objectives.shape[-1]).mean(0),
         )
 
@@ -433,7 +433,7 @@ class ComogaUpdater:
                 m[f"step/{key}_max"] = float(np.max(vals))
         m["trust_region"] = c.max_kl
         if self.algorithm.lagrangian:  # after this update's steps: the new value applies from the next one
-            excess = rollout.costs.reshape(-1, rollout.costs.shape[-1]).mean(0) - self.thresholds
+            excess = rollout.costs.flatten(0, 1).mean(0) - self.thresholds
             self.multipliers = (self.multipliers + c.multiplier_lr * excess).clamp_min(0.0)
             for k, value in enumerate(self.multipliers.tolist()):
                 m[f"multipliers/{k}"] = value
