@@ -2,20 +2,33 @@
 
 from __future__ import annotations
 
+import json
 import shlex
 from pathlib import Path
 
+from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
+
+
+def _task(run: Path) -> str | None:
+    try:
+        return json.loads((run / "config.json").read_text())["run"]["task"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
 
 def next_commands(run_dir: str | Path) -> list[tuple[str, str]]:
-    """(command, what it gives) for a finished run in `run_dir`: eval, explore, export, tensorboard."""
+    """(command, what it gives) for a finished run in `run_dir`: eval, explore (legged tasks: it shows the robot),
+    export, tensorboard."""
     run = Path(run_dir)
     q = shlex.quote
-    return [
-        (f"legged-cmorl eval {q(str(run))}", f"CP front, hypervolume and plots in {run / 'eval'}"),
-        (f"legged-cmorl explore {q(str(run))}", "drag the preference in a browser and watch the robot"),
+    rows = [(f"legged-cmorl eval {q(str(run))}", f"CP front, hypervolume and plots in {run / 'eval'}")]
+    if not is_mo_gymnasium_task(_task(run) or ""):
+        rows.append((f"legged-cmorl explore {q(str(run))}", "drag the preference in a browser and watch the robot"))
+    rows += [
         (f"legged-cmorl export {q(str(run))} --out {q(str(run / 'export'))}", "policy.onnx, policy.pt, policy.json"),
         (f"tensorboard --logdir {q(str(run / 'tb'))}", "the training curves"),
     ]
+    return rows
 
 
 def next_commands_text(run_dir: str | Path) -> str:
