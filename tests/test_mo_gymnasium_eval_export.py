@@ -66,3 +66,15 @@ def test_export_writes_a_policy_json_without_robot(run_dir, tmp_path):
     doc = json.loads((tmp_path / "export" / "policy.json").read_text())
     assert not {"robot", "termination", "gait", "commands"} & set(doc)
     assert doc["task"]["name"] == "mo-gymnasium:mo-halfcheetah-v5" and doc["control"]["action_high"] == [1.0] * 6
+
+
+def test_eval_of_a_run_without_constraints(tmp_path, capsys):
+    config = make_config(["run.task=mo-gymnasium:mo-hopper-v5", "run.iterations=1", "run.num_envs=4",
+                          "run.steps_per_env=8", "comoga.num_groups=2",
+                          'run.env_overrides.env_kwargs={"max_episode_steps": 20}'])
+    Session.new(config, tmp_path / "run").run(progress=False)
+    assert main(["eval", str(tmp_path / "run"), "--grid", "2", "--episodes", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["constraint_names"] == [] and report["reference_point"] == [-100.0] * 3
+    assert (tmp_path / "run" / "eval" / "front.png").is_file()
+    assert not (tmp_path / "run" / "eval" / "constraints.png").exists()  # nothing to plot

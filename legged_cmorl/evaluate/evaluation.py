@@ -92,14 +92,15 @@ def write_tracking(doc: dict[str, Any], out_dir: str | os.PathLike, stem: str = 
 
 
 def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike) -> dict[str, Path]:
-    """front.json, front.png and constraints.png in `out_dir`, each written atomically."""
+    """front.json, front.png and constraints.png (a task with constraints) in `out_dir`, each written atomically."""
     from legged_cmorl.evaluate.plots import plot_constraints, plot_front  # matplotlib only when plotting
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"front.json": out_dir / "front.json", "front.png": out_dir / "front.png",
-             "constraints.png": out_dir / "constraints.png"}
+    paths = {"front.json": out_dir / "front.json", "front.png": out_dir / "front.png"}
     atomic_write_text(paths["front.json"], json.dumps(report, indent=2) + "\n")
     plot_front(report, paths["front.png"])
-    plot_constraints(report, paths["constraints.png"])
+    if report["constraint_names"]:
+        paths["constraints.png"] = out_dir / "constraints.png"
+        plot_constraints(report, paths["constraints.png"])
     return paths
