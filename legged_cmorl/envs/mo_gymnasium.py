@@ -134,7 +134,8 @@ def _probe(env_id: str, env_kwargs: dict[str, Any]) -> tuple[Any, dict[str, Any]
         raise ValueError(f"task: {PREFIX}{env_id}: the trainer's Gaussian policy needs Box {' and '.join(discrete)} "
                          f"spaces, got {', '.join(type(spaces[n]).__name__ for n in discrete)}")
     env.reset(seed=0)
-    _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+    zero = np.clip(np.zeros(env.action_space.shape), env.action_space.low, env.action_space.high)
+    _, _, _, _, info = env.step(zero.astype(env.action_space.dtype))
     env.close()
     return base, dict(info)
 
@@ -149,6 +150,8 @@ def _check_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
         out["cost"] = [out["cost"]]
     if out.get("vectorization", "sync") not in ("sync", "async"):
         raise ValueError(f"vectorization: expected 'sync' or 'async', got {out['vectorization']!r}")
+    if not isinstance(out.get("clip_actions", True), bool):
+        raise ValueError(f"clip_actions: expected true or false, got {out['clip_actions']!r}")
     if not isinstance(out.get("env_kwargs", {}), dict):
         raise ValueError(f"env_kwargs: expected a mapping of gymnasium.make keyword arguments, got "
                          f"{out['env_kwargs']!r}")
@@ -156,9 +159,10 @@ def _check_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
 
 
 class MoGymnasiumEnv:
-    """The batched-env contract over `num_envs` copies of an MO-Gymnasium env (see the module docstring)."""
+    """The batched-env contract over `num_envs` copies of an MO-Gymnasium env (see the module docstring).
 
-    model = None
+    `max_episode_steps` is the env's time limit (1000 for an env registered without one: the evaluation's
+    horizon)."""
 
     def __init__(self, task: str, num_envs: int = 1, seed: int = 0, **overrides: Any) -> None:
         from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
