@@ -127,3 +127,12 @@ def test_tasks_cli_lists_the_spelling(capsys):
     mo = json.loads(capsys.readouterr().out)["mo_gymnasium"]
     assert mo["task"] == "mo-gymnasium:ENV_ID" and "mo-halfcheetah-v5" in mo["registered_ids"]
     assert mo["velocity_limits"]["mo-halfcheetah"] == 3.2096 and mo["costs"] == ["info", "velocity"]
+
+
+def test_the_envs_info_passes_through_on_the_step_every_env_ends():
+    env = make(CHEETAH, 2, seed=0, env_kwargs={"max_episode_steps": 2})
+    env.reset()
+    zero = np.zeros((2, env.action_dim), np.float32)
+    _, _, _, _, _, first = env.step(zero)
+    _, _, _, _, trunc, last = env.step(zero)  # both envs time out: their step info is in the final info only
+    assert trunc.all() and {"x_velocity", "reward_ctrl"} <= set(first) & set(last)

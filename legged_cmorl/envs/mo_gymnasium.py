@@ -247,11 +247,12 @@ class MoGymnasiumEnv:
             last = info["final_obs"][ended]  # an object array of the envs' own observations
             final_obs[ended] = np.stack([np.asarray(x, dtype=np.float32).reshape(-1) for x in last])
         out: dict[str, Any] = {"final_obs": final_obs, "time_outs": truncated.copy(), "invalid_action": invalid}
-        for key, value in info.items():
-            if (not key.startswith("_") and key not in ("objectives", "costs", "final_obs", "final_info")
-                    and isinstance(value, np.ndarray) and value.shape == (self.num_envs,)
-                    and value.dtype.kind in "fiub"):
-                out[key] = per_env(key, ())
+        for source in (info, final):  # a key every env's step reported may sit in the final info alone
+            for key, value in source.items():
+                if (key not in out and not key.startswith("_") and key not in ("objectives", "costs", "final_info")
+                        and isinstance(value, np.ndarray) and value.shape == (self.num_envs,)
+                        and value.dtype.kind in "fiub"):
+                    out[key] = per_env(key, ())
         return obs, objectives, costs, terminated, truncated, out
 
     def close(self) -> None:
