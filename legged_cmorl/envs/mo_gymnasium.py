@@ -18,7 +18,7 @@ Actions are clipped to the env's action box (gymnasium's ClipAction), so the con
 Env i is seeded with seed + i at every `reset()`. There is no `state_dict`: a resumed run restarts fresh episodes.
 
 A termination (Hopper falling, say) ends the episode: the trainer gives it no terminal penalty (the env has no
-`objective_bounds`, and the task's training recipe sets `comoga.fall_cost=0`), as in MO-Gymnasium and
+`objective_bounds`, and the task's training recipe sets `fall_cost=0`), as in MO-Gymnasium and
 Safety-Gymnasium, where nothing is earned or paid after the end. Observations are raw: the actor's running
 normaliser standardises them, as MO-Gymnasium's NormalizeObservation wrapper would.
 """
