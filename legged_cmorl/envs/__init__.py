@@ -23,17 +23,19 @@ __all__ = ["make", "list_tasks", "task_spec", "LocomotionEnv", "ObsTerm", "TaskC
 
 
 def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, env_index_offset: int | None = None,
-         **overrides: Any) -> LocomotionEnv:
+         physics: str = "mujoco", device: str | None = None, **overrides: Any) -> LocomotionEnv:
     """Build `num_envs` batched envs of `task`; unknown tasks or override keys raise ValueError naming them.
 
     `env_index_offset`: None (one random stream for the batch), or the global index of env 0, giving every env its
-    own stream seeded from (seed, global index) (`envs.streams`; data-parallel training uses it)."""
+    own stream seeded from (seed, global index) (`envs.streams`; data-parallel training uses it).
+    `physics`: "mujoco" (default) or "warp" (MuJoCo Warp on `device`: "cpu", "cuda", "cuda:1"; Warp's default when
+    None); "warp" needs the `warp` extra and randomize=False (docs/tasks.md, "Physics backends")."""
     from legged_cmorl.robots import load_robot
 
     config = resolve_config(task, overrides)
     robot = load_robot(config.robot)
     return LocomotionEnv(task_spec(task), robot, config, num_envs=num_envs, seed=seed,
-                         env_index_offset=env_index_offset)
+                         env_index_offset=env_index_offset, physics=physics, device=device)
 
 
 register_gymnasium()

@@ -29,6 +29,7 @@ STATE_FORMAT = 1
 _STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_reset", "episode_step", "commands",
                "last_action", "physics"}
 _NO_EFFECT = ("num_threads",)  # config fields a restored env may change: they do not alter any result
+PHYSICS_BACKENDS = ("mujoco", "warp")  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
 
 
 def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -42,11 +43,21 @@ class LocomotionEnv:
     """See docs/contracts.md ("Batched env") and docs/tasks.md for the definitions of every term."""
 
     def __init__(self, spec: TaskSpec, robot: RobotSpec, config: TaskConfig, num_envs: int, seed: int = 0,
-                 env_index_offset: int | None = None):
+                 env_index_offset: int | None = None, physics: str = "mujoco", device: str | None = None):
         """`env_index_offset` None: one random stream for the batch; an int: env i draws from its own stream,
-        seeded from (seed, env_index_offset + i), so a batch split across processes steps as one (`envs.streams`)."""
+        seeded from (seed, env_index_offset + i), so a batch split across processes steps as one (`envs.streams`).
+
+        `physics`: "mujoco" (`mujoco.batch`, the default) or "warp" (MuJoCo Warp on `device`, Warp's default when
+        None; needs the `warp` extra and randomize=False: docs/tasks.md, "Physics backends")."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
+        if physics not in PHYSICS_BACKENDS:
+            raise ValueError(f"physics: expected one of {list(PHYSICS_BACKENDS)}, got {physics!r}")
+        if physics == "warp" and config.randomize:
+            raise ValueError("physics='warp' has no per-env model fields for domain randomisation: pass "
+                             "randomize=False (docs/tasks.md, \"Physics backends\")")
+        if physics == "mujoco" and device is not None:
+            raise ValueError(f"device: only physics='warp' takes a device, got {device!r}")
         self.task_spec = spec
         self.task = spec.name
         self.robot = robot
@@ -59,8 +70,15 @@ class LocomotionEnv:
         self.control_dt = float(robot.control_dt)
         self.substeps = int(round(self.control_dt / self.physics_dt))
         self.max_episode_steps = int(round(config.episode_length_s / self.control_dt))
-        self.physics = BatchPhysics(self.model, robot, self.num_envs, self.substeps,
-                                    config.resolved_threads(self.num_envs), foot_adr, term_adr)
+        self.physics_backend = physics
+        if physics == "warp":
+            from legged_cmorl.envs.physics_warp import WarpBatchPhysics  # optional dependency, imported on use
+
+            self.physics = WarpBatchPhysics(self.model, robot, self.num_envs, self.substeps, foot_adr, term_adr,
+                                            device=device)
+        else:
+            self.physics = BatchPhysics(self.model, robot, self.num_envs, self.substeps,
+                                        config.resolved_threads(self.num_envs), foot_adr, term_adr)
 
         m = self.model
         joints = [m.joint(j) for j in robot.joint_names]
