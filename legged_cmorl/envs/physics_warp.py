@@ -1,8 +1,8 @@
 """`WarpBatchPhysics`: the `BatchPhysics` seam on MuJoCo Warp (`mujoco_warp`), one Warp world per env.
 
 Selected by `make(task, num_envs, seed, physics="warp", device=...)`; needs the `warp` extra
-(`pip install -e '.[warp]'`, which pins mujoco-warp to the release matching our mujoco). It steps the same compiled
-task model (`build_task_model`: the same contact sensors) with the same substeps and ctrl, and returns the same
+(`pip install 'legged-cmorl[warp]'`, which pins mujoco-warp to the release matching our mujoco). It steps the same
+compiled task model (`build_task_model`: the same contact sensors) with the same substeps and ctrl, and returns the same
 `StepResult`. What differs from the `mujoco.batch` backend, and is documented in docs/tasks.md ("Physics backends"):
 
 - Warp computes in float32, so trajectories follow the `mujoco.batch` ones within a tolerance, not bit for bit
@@ -30,8 +30,8 @@ try:  # the optional `warp` extra
     import mujoco_warp as mjw
     import warp as wp
 except ImportError as exc:  # pragma: no cover - depends on the environment
-    raise ImportError("physics='warp' needs MuJoCo Warp: install the extra with pip install -e '.[warp]' "
-                      f"(it pins mujoco-warp to our mujoco release); import failed: {exc}") from exc
+    raise ImportError("physics='warp' needs mujoco_warp, which the 'warp' extra installs: "
+                      f"pip install 'legged-cmorl[warp]' ({exc})") from exc
 
 
 def _unstable_mask() -> int:

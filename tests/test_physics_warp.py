@@ -1,0 +1,114 @@
+"""The MuJoCo Warp backend (`make(..., physics="warp")`) against the `mujoco.batch` one.
+
+The comparison tests are opt-in (`pytest -m warp`, tests/conftest.py) and skip when mujoco_warp is not installed
+(the `warp` extra): on a CPU their first run compiles Warp's kernels for about a minute or two (cached afterwards
+in Warp's kernel cache). The refusals below them need no Warp and run in the suite.
+
+Tolerance (docs/tasks.md, "Physics backends"): Warp computes in float32, so from the same state and with the same
+actions the two backends agree to float32 rounding that the contact dynamics amplify a little, not bit for bit.
+Over STEPS control steps of 6 envs (home pose plus joint and base-velocity noise, random actions) the test asks
+|qpos| <= 1e-4, |qvel| <= 1e-3 (rad, m, rad/s, m/s), power within 1e-2 W, and identical foot contacts; measured on
+a 2-core CPU the deviations stay below 1.3e-6 (qpos), 3e-5 (qvel) and 7e-4 W (power).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from legged_cmorl.envs import make
+
+REPO = Path(__file__).resolve().parents[1]
+NUM_ENVS = 6
+STEPS = 20
+QPOS_TOL, QVEL_TOL, POWER_TOL = 1e-4, 1e-3, 1e-2
+
+
+def _warp_available() -> bool:
+    try:
+        import mujoco_warp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+needs_warp = pytest.mark.skipif(not _warp_available(), reason="needs the warp extra (pip install 'legged-cmorl[warp]')")
+
+
+def _pair(task: str):
+    ref = make(task, num_envs=NUM_ENVS, seed=0, randomize=False)
+    warp = make(task, num_envs=NUM_ENVS, seed=0, randomize=False, physics="warp", device="cpu")
+    rng = np.random.default_rng(1)
+    qpos = np.tile(ref.qpos[0], (NUM_ENVS, 1))
+    qpos[:, ref._qadr] += rng.uniform(-0.05, 0.05, (NUM_ENVS, ref.action_dim))
+    qvel = np.zeros((NUM_ENVS, ref.model.nv))
+    qvel[:, :6] = rng.uniform(-0.1, 0.1, (NUM_ENVS, 6))
+    for env in (ref, warp):
+        env.set_state(qpos, qvel)
+    return ref, warp, rng
+
+
+@pytest.mark.warp
+@needs_warp
+@pytest.mark.parametrize("task", ["quadruped", "biped"])
+def test_warp_follows_mujoco_batch(task):
+    ref, warp, rng = _pair(task)
+    assert np.array_equal(ref.foot_contacts, warp.foot_contacts)
+    worst = {"qpos": 0.0, "qvel": 0.0, "power": 0.0}
+    for _ in range(STEPS):
+        actions = rng.normal(0.0, 0.3, (NUM_ENVS, ref.action_dim)).astype(np.float32)
+        a = ref.step(actions)
+        b = warp.step(actions)
+        assert not (a[3].any() or b[3].any()), "an env ended: the comparison would compare two resets"
+        assert np.array_equal(ref.foot_contacts, warp.foot_contacts)
+        worst["qpos"] = max(worst["qpos"], float(np.abs(ref.qpos - warp.qpos).max()))
+        worst["qvel"] = max(worst["qvel"], float(np.abs(ref.qvel - warp.qvel).max()))
+        worst["power"] = max(worst["power"], float(np.abs(a[5]["power"] - b[5]["power"]).max()))
+    print(task, "max deviation", worst)
+    assert worst["qpos"] <= QPOS_TOL and worst["qvel"] <= QVEL_TOL and worst["power"] <= POWER_TOL, worst
+
+
+@pytest.mark.warp
+@needs_warp
+def test_warp_state_dict_resumes_exactly():
+    """A fresh warp env that loads another's state steps exactly as that env does (same device, CPU)."""
+    _, a, rng = _pair("quadruped")
+    actions = rng.normal(0.0, 0.3, (4, NUM_ENVS, a.action_dim)).astype(np.float32)
+    a.step(actions[0])
+    b = make("quadruped", num_envs=NUM_ENVS, seed=5, randomize=False, physics="warp", device="cpu")
+    b.load_state_dict(a.state_dict())
+    assert np.array_equal(a.foot_contacts, b.foot_contacts)
+    for act in actions[1:]:
+        ra, rb = a.step(act), b.step(act)
+        assert np.array_equal(ra[0], rb[0]) and np.array_equal(ra[1], rb[1])
+    assert np.array_equal(a.qpos, b.qpos) and np.array_equal(a.qvel, b.qvel)
+
+
+# -- refusals (no Warp needed) ------------------------------------------------------------------------------------
+def test_warp_refuses_domain_randomisation():
+    with pytest.raises(ValueError, match="physics='warp' has no per-env model fields.*randomize=False"):
+        make("quadruped", num_envs=2, physics="warp")
+
+
+def test_unknown_physics_and_a_device_for_mujoco_are_refused():
+    with pytest.raises(ValueError, match=r"physics: expected one of \['mujoco', 'warp'\], got 'mjx'"):
+        make("quadruped", num_envs=2, physics="mjx")
+    with pytest.raises(ValueError, match="only physics='warp' takes a device"):
+        make("quadruped", num_envs=2, device="cuda")
+
+
+def test_without_the_warp_extra_make_names_it():
+    code = ("import sys\n"
+            "sys.modules['mujoco_warp'] = None  # as if the extra were not installed: importing it fails\n"
+            "from legged_cmorl.envs import make\n"
+            "try:\n"
+            "    make('quadruped', num_envs=2, randomize=False, physics='warp')\n"
+            "except ImportError as exc:\n"
+            "    print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "pip install 'legged-cmorl[warp]'" in done.stdout
