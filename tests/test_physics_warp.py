@@ -112,3 +112,31 @@ def test_without_the_warp_extra_make_names_it():
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "pip install 'legged-cmorl[warp]'" in done.stdout
+
+
+@pytest.mark.warp
+@needs_warp
+def test_bench_env_measures_the_warp_backend(capsys):
+    import json
+
+    from legged_cmorl.cli import main
+
+    assert main(["bench", "env", "--physics", "warp", "--device", "cpu", "--num-envs", "2", "--steps", "2",
+                 "--rounds", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["physics"] == "warp" and out["device"] == "cpu" and out["randomize"] is False
+    for key in ("env_steps_per_s", "raw_warp_physics_steps_per_s", "ratio_env_vs_raw_warp"):
+        assert out[key] > 0
+    assert out["startup_s"]["make_and_reset"] > 0
+
+
+def test_without_the_warp_extra_bench_env_says_so_in_one_line():
+    code = ("import sys\n"
+            "sys.modules['mujoco_warp'] = None  # as if the extra were not installed: importing it fails\n"
+            "from legged_cmorl.cli import main\n"
+            "sys.exit(main(['bench', 'env', '--physics', 'warp', '--json']))\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("legged-cmorl bench env: error: physics='warp' needs mujoco_warp")
+    assert "pip install 'legged-cmorl[warp]'" in lines[0]

@@ -10,6 +10,11 @@ speed drifts: a ratio of two figures from the same rounds is what carries across
   fed back) and `mujoco.batch.Batch(nthread=T).step` (what the env uses); the faster is the limit.
 - baseline: `gymnasium.vector.SyncVectorEnv` of single `legged_cmorl/<Task>-v0` envs (a Python loop over envs),
   their vector rewards summed (SyncVectorEnv holds one float per env).
+
+`--physics warp [--device cpu|cuda]` measures the MuJoCo Warp backend instead (`run_warp`, randomize=False): the
+env's steps/s against the same Warp worlds stepped with no task code (`mujoco_warp.step` substeps times), and,
+apart, the start-up time (building the env and its first step: Warp compiles its kernels on first use, or loads
+them from its kernel cache).
 """
 
 from __future__ import annotations
@@ -37,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=seed_arg, default=0)
     parser.add_argument("--exact", action="store_true", help="domain randomisation off (randomize=False)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--physics", choices=("mujoco", "warp"), default="mujoco",
+                        help="physics backend (warp: MuJoCo Warp, randomize=False, needs the warp extra)")
+    parser.add_argument("--device", default=None, help="Warp device for --physics warp (cpu, cuda, cuda:1; "
+                        "default: Warp's, cuda when present)")
 
 
 def _scalarised(task: str, overrides: dict):
@@ -172,10 +181,74 @@ def run(task: str, num_envs: int, steps: int, rounds: int, sync_envs: int, threa
     }
 
 
+def run_warp(task: str, num_envs: int, steps: int, rounds: int, seed: int, device: str | None) -> dict:
+    """The MuJoCo Warp backend: env steps/s and the raw Warp step rate of the same worlds, start-up apart."""
+    from legged_cmorl.envs import make
+    from legged_cmorl.envs.physics_warp import mjw, wp
+
+    t0 = time.perf_counter()
+    env = make(task, num_envs=num_envs, seed=seed, randomize=False, physics="warp", device=device)
+    env.reset()
+    make_s = time.perf_counter() - t0
+    rng = np.random.default_rng(seed)
+    actions = rng.normal(0.0, 0.5, (4 * steps, num_envs, env.action_dim)).astype(np.float32)
+    t0 = time.perf_counter()
+    env.step(actions[0])
+    first_step_s = time.perf_counter() - t0
+    phys = env.physics
+    substeps = env.substeps
+
+    def env_step(i):
+        env.step(actions[i])
+
+    def raw_step(i):
+        with wp.ScopedDevice(phys.device):
+            for _ in range(substeps):
+                mjw.step(phys.wmodel, phys.wdata)
+            wp.synchronize_device(phys.device)
+
+    methods = {"env": env_step, "raw_warp": raw_step}
+    wall: dict[str, list[float]] = {k: [] for k in methods}
+    raw_step(0)
+    for r in range(rounds):
+        for name, fn in methods.items():
+            t0 = time.perf_counter()
+            for i in range(steps):
+                fn((r * steps + i) % len(actions))
+            wall[name].append(num_envs * steps / (time.perf_counter() - t0))
+        env.reset()  # the raw steps ran the worlds on without resets: start each round from fresh states
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    paired = [e / w for e, w in zip(wall["env"], wall["raw_warp"])]
+    return {
+        "benchmark": "env",
+        "physics": "warp",
+        "device": str(phys.device),
+        "task": task,
+        "num_envs": num_envs,
+        "substeps": substeps,
+        "randomize": env.config.randomize,
+        "steps_per_round": steps,
+        "rounds": rounds,
+        "env_steps_per_s": med["env"],
+        "env_physics_steps_per_s": med["env"] * substeps,
+        "raw_warp_physics_steps_per_s": med["raw_warp"] * substeps,
+        "ratio_env_vs_raw_warp": statistics.median(paired),
+        "startup_s": {"make_and_reset": make_s, "first_step": first_step_s},
+        "per_round_steps_per_s": wall,
+        "load_average_1min": os.getloadavg()[0],
+        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "mujoco": mujoco.__version__, "mujoco_warp": mjw.__version__, "warp": wp.__version__},
+    }
+
+
 def main(args: argparse.Namespace) -> int:
     for name in ("num_envs", "steps", "rounds", "sync_envs"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')}: expected a positive integer, got {getattr(args, name)}")
+    if args.physics == "warp":
+        return _main_warp(args)
+    if args.device is not None:
+        raise SystemExit("--device: only --physics warp takes a device")
     result = run(args.task, args.num_envs, args.steps, args.rounds, args.sync_envs, args.threads, args.seed,
                  args.exact)
     if args.json:
@@ -191,4 +264,27 @@ def main(args: argparse.Namespace) -> int:
               f"{result['sync_vector_env']['env_steps_per_s']:10.0f} env steps/s")
         print(f"  ratio vs limit {result['ratio_env_vs_physics_limit']:.2f}, "
               f"vs SyncVectorEnv {result['ratio_env_vs_sync_vector_env']:.1f}x")
+    return 0
+
+
+def _main_warp(args: argparse.Namespace) -> int:
+    import sys
+
+    try:
+        import legged_cmorl.envs.physics_warp  # noqa: F401
+    except ImportError as exc:
+        print(f"legged-cmorl bench env: error: {exc}", file=sys.stderr)
+        return 2
+    result = run_warp(args.task, args.num_envs, args.steps, args.rounds, args.seed, args.device)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"task {result['task']}, {result['num_envs']} envs x {result['substeps']} substeps, "
+              f"MuJoCo Warp on {result['device']}")
+        print(f"  env                 {result['env_steps_per_s']:10.0f} env steps/s")
+        print(f"  raw warp            {result['raw_warp_physics_steps_per_s'] / result['substeps']:10.0f} env steps/s "
+              f"({result['raw_warp_physics_steps_per_s']:.0f} physics steps/s)")
+        print(f"  ratio vs raw warp {result['ratio_env_vs_raw_warp']:.2f}; start-up "
+              f"{result['startup_s']['make_and_reset']:.1f} s (make, reset) + "
+              f"{result['startup_s']['first_step']:.1f} s (first step)")
     return 0
