@@ -140,3 +140,17 @@ def test_without_the_warp_extra_bench_env_says_so_in_one_line():
     lines = done.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("legged-cmorl bench env: error: physics='warp' needs mujoco_warp")
     assert "pip install 'legged-cmorl[warp]'" in lines[0]
+
+
+@pytest.mark.warp
+@needs_warp
+def test_warp_resets_a_blown_up_env_like_mujoco_batch():
+    ref, warp, _ = _pair("quadruped")
+    qpos, qvel = ref.qpos.copy(), ref.qvel.copy()
+    qvel[0, 6:] = 5e3  # joint velocities far beyond MAX_ABS_QVEL
+    actions = np.zeros((NUM_ENVS, ref.action_dim), dtype=np.float32)
+    for env in (ref, warp):
+        env.set_state(qpos, qvel)
+        obs, _, _, terminated, _, info = env.step(actions)
+        assert info["physics_reset"].tolist() == [True] + [False] * (NUM_ENVS - 1)
+        assert terminated[0] and np.all(np.isfinite(obs)) and np.abs(env.qvel).max() < 1e3
