@@ -6,9 +6,9 @@ in Warp's kernel cache). The refusals below them need no Warp and run in the sui
 
 Tolerance (docs/tasks.md, "Physics backends"): Warp computes in float32, so from the same state and with the same
 actions the two backends agree to float32 rounding that the contact dynamics amplify a little, not bit for bit.
-Over STEPS control steps of 6 envs (home pose plus joint and base-velocity noise, random actions) the test asks
-|qpos| <= 1e-4, |qvel| <= 1e-3 (rad, m, rad/s, m/s), power within 1e-2 W, and identical foot contacts; measured on
-a 2-core CPU the deviations stay below 1.3e-6 (qpos), 3e-5 (qvel) and 7e-4 W (power).
+Over STEPS control steps of 6 envs (home pose plus joint and base-velocity noise, or the randomised reset with
+pushes; random actions) the test asks |qpos| <= 1e-4, |qvel| <= 1e-3 (rad, m, rad/s, m/s), power within 1e-2 W,
+and identical foot contacts; docs/results.md has the measured deviations.
 """
 
 from __future__ import annotations
@@ -39,10 +39,17 @@ def _warp_available() -> bool:
 needs_warp = pytest.mark.skipif(not _warp_available(), reason="needs the warp extra (pip install 'legged-cmorl[warp]')")
 
 
-def _pair(task: str):
-    ref = make(task, num_envs=NUM_ENVS, seed=0, randomize=False)
-    warp = make(task, num_envs=NUM_ENVS, seed=0, randomize=False, physics="warp", device="cpu")
+def _pair(task: str, randomize: bool = False):
+    """The two backends' envs in the same states: home pose plus noise set by hand (randomize=False), or the
+    env's own randomised reset (friction, masses, joint and velocity noise, yaw; pushes every 0.2 s)."""
+    options = {"randomize": True, "push_interval_s": 0.2} if randomize else {"randomize": False}
+    ref = make(task, num_envs=NUM_ENVS, seed=0, **options)
+    warp = make(task, num_envs=NUM_ENVS, seed=0, physics="warp", device="cpu", **options)
     rng = np.random.default_rng(1)
+    if randomize:
+        ref.reset()
+        warp.reset()
+        return ref, warp, rng
     qpos = np.tile(ref.qpos[0], (NUM_ENVS, 1))
     qpos[:, ref._qadr] += rng.uniform(-0.05, 0.05, (NUM_ENVS, ref.action_dim))
     qvel = np.zeros((NUM_ENVS, ref.model.nv))
@@ -54,10 +61,11 @@ def _pair(task: str):
 
 @pytest.mark.warp
 @needs_warp
+@pytest.mark.parametrize("randomize", [False, True], ids=["exact", "randomized"])
 @pytest.mark.parametrize("task", ["quadruped", "biped"])
-def test_warp_follows_mujoco_batch(task):
-    ref, warp, rng = _pair(task)
-    assert np.array_equal(ref.foot_contacts, warp.foot_contacts)
+def test_warp_follows_mujoco_batch(task, randomize):
+    ref, warp, rng = _pair(task, randomize)
+    assert np.array_equal(ref.qpos, warp.qpos) and np.array_equal(ref.foot_contacts, warp.foot_contacts)
     worst = {"qpos": 0.0, "qvel": 0.0, "power": 0.0}
     for _ in range(STEPS):
         actions = rng.normal(0.0, 0.3, (NUM_ENVS, ref.action_dim)).astype(np.float32)
@@ -68,18 +76,35 @@ def test_warp_follows_mujoco_batch(task):
         worst["qpos"] = max(worst["qpos"], float(np.abs(ref.qpos - warp.qpos).max()))
         worst["qvel"] = max(worst["qvel"], float(np.abs(ref.qvel - warp.qvel).max()))
         worst["power"] = max(worst["power"], float(np.abs(a[5]["power"] - b[5]["power"]).max()))
-    print(task, "max deviation", worst)
+    print(task, "randomized" if randomize else "exact", "max deviation", worst)
     assert worst["qpos"] <= QPOS_TOL and worst["qvel"] <= QVEL_TOL and worst["power"] <= POWER_TOL, worst
 
 
 @pytest.mark.warp
 @needs_warp
+def test_warp_randomised_model_fields_match_mujoco_batch():
+    """The same draws land in the same per-env fields; set_const derives the same constants (to float32)."""
+    ref, warp, _ = _pair("quadruped", randomize=True)
+    for i in range(NUM_ENVS):
+        mine, theirs = ref.physics.env_model(i), warp.physics.env_model(i)
+        for name in ("geom_friction", "body_mass", "body_inertia"):
+            assert np.array_equal(getattr(mine, name), getattr(theirs, name)), name
+    assert not np.array_equal(ref.physics.env_model(0).body_mass, ref.physics.env_model(1).body_mass)
+    for name in ("body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0"):
+        device = getattr(warp.physics.wmodel, name).numpy().reshape(NUM_ENVS, -1)
+        host = np.stack([getattr(ref.physics.env_model(i), name).reshape(-1) for i in range(NUM_ENVS)])
+        assert np.allclose(device, host, rtol=1e-5, atol=0.0), name
+
+
+@pytest.mark.warp
+@needs_warp
 def test_warp_state_dict_resumes_exactly():
-    """A fresh warp env that loads another's state steps exactly as that env does (same device, CPU)."""
-    _, a, rng = _pair("quadruped")
+    """A fresh warp env that loads another's state steps exactly as that env does (same device, CPU), randomised
+    model fields included."""
+    _, a, rng = _pair("quadruped", randomize=True)
     actions = rng.normal(0.0, 0.3, (4, NUM_ENVS, a.action_dim)).astype(np.float32)
     a.step(actions[0])
-    b = make("quadruped", num_envs=NUM_ENVS, seed=5, randomize=False, physics="warp", device="cpu")
+    b = make("quadruped", num_envs=NUM_ENVS, seed=5, push_interval_s=0.2, physics="warp", device="cpu")
     b.load_state_dict(a.state_dict())
     assert np.array_equal(a.foot_contacts, b.foot_contacts)
     for act in actions[1:]:
@@ -89,11 +114,6 @@ def test_warp_state_dict_resumes_exactly():
 
 
 # -- refusals (no Warp needed) ------------------------------------------------------------------------------------
-def test_warp_refuses_domain_randomisation():
-    with pytest.raises(ValueError, match="physics='warp' has no per-env model fields.*randomize=False"):
-        make("quadruped", num_envs=2, physics="warp")
-
-
 def test_unknown_physics_and_a_device_for_mujoco_are_refused():
     with pytest.raises(ValueError, match=r"physics: expected one of \['mujoco', 'warp'\], got 'mjx'"):
         make("quadruped", num_envs=2, physics="mjx")
@@ -124,7 +144,7 @@ def test_bench_env_measures_the_warp_backend(capsys):
     assert main(["bench", "env", "--physics", "warp", "--device", "cpu", "--num-envs", "2", "--steps", "2",
                  "--rounds", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["physics"] == "warp" and out["device"] == "cpu" and out["randomize"] is False
+    assert out["physics"] == "warp" and out["device"] == "cpu" and out["randomize"] is True
     for key in ("env_steps_per_s", "raw_warp_physics_steps_per_s", "ratio_env_vs_raw_warp"):
         assert out[key] > 0
     assert out["startup_s"]["make_and_reset"] > 0

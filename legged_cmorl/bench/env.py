@@ -11,10 +11,10 @@ speed drifts: a ratio of two figures from the same rounds is what carries across
 - baseline: `gymnasium.vector.SyncVectorEnv` of single `legged_cmorl/<Task>-v0` envs (a Python loop over envs),
   their vector rewards summed (SyncVectorEnv holds one float per env).
 
-`--physics warp [--device cpu|cuda]` measures the MuJoCo Warp backend instead (`run_warp`, randomize=False): the
-env's steps/s against the same Warp worlds stepped with no task code (`mujoco_warp.step` substeps times), and,
-apart, the start-up time (building the env and its first step: Warp compiles its kernels on first use, or loads
-them from its kernel cache).
+`--physics warp [--device cpu|cuda]` measures the MuJoCo Warp backend instead (`run_warp`; the task's defaults, or
+randomize=False with --exact): the env's steps/s against the same Warp worlds stepped with no task code
+(`mujoco_warp.step` substeps times), and, apart, the start-up time (building the env and its first step: Warp
+compiles its kernels on first use, or loads them from its kernel cache).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--exact", action="store_true", help="domain randomisation off (randomize=False)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--physics", choices=("mujoco", "warp"), default="mujoco",
-                        help="physics backend (warp: MuJoCo Warp, randomize=False, needs the warp extra)")
+                        help="physics backend (warp: MuJoCo Warp, needs the warp extra)")
     parser.add_argument("--device", default=None, help="Warp device for --physics warp (cpu, cuda, cuda:1; "
                         "default: Warp's, cuda when present)")
 
@@ -181,13 +181,15 @@ def run(task: str, num_envs: int, steps: int, rounds: int, sync_envs: int, threa
     }
 
 
-def run_warp(task: str, num_envs: int, steps: int, rounds: int, seed: int, device: str | None) -> dict:
+def run_warp(task: str, num_envs: int, steps: int, rounds: int, seed: int, device: str | None,
+             exact: bool = False) -> dict:
     """The MuJoCo Warp backend: env steps/s and the raw Warp step rate of the same worlds, start-up apart."""
     from legged_cmorl.envs import make
     from legged_cmorl.envs.physics_warp import mjw, wp
 
     t0 = time.perf_counter()
-    env = make(task, num_envs=num_envs, seed=seed, randomize=False, physics="warp", device=device)
+    overrides = {"randomize": False} if exact else {}
+    env = make(task, num_envs=num_envs, seed=seed, physics="warp", device=device, **overrides)
     env.reset()
     make_s = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
@@ -275,7 +277,7 @@ def _main_warp(args: argparse.Namespace) -> int:
     except ImportError as exc:
         print(f"legged-cmorl bench env: error: {exc}", file=sys.stderr)
         return 2
-    result = run_warp(args.task, args.num_envs, args.steps, args.rounds, args.seed, args.device)
+    result = run_warp(args.task, args.num_envs, args.steps, args.rounds, args.seed, args.device, args.exact)
     if args.json:
         print(json.dumps(result))
     else:

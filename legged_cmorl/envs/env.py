@@ -53,9 +53,6 @@ class LocomotionEnv:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
         if physics not in PHYSICS_BACKENDS:
             raise ValueError(f"physics: expected one of {list(PHYSICS_BACKENDS)}, got {physics!r}")
-        if physics == "warp" and config.randomize:
-            raise ValueError("physics='warp' has no per-env model fields for domain randomisation: pass "
-                             "randomize=False (docs/tasks.md, \"Physics backends\")")
         if physics == "mujoco" and device is not None:
             raise ValueError(f"device: only physics='warp' takes a device, got {device!r}")
         self.task_spec = spec

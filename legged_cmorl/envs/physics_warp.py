@@ -17,6 +17,7 @@ compiled task model (`build_task_model`: the same contact sensors) with the same
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import mujoco
@@ -32,6 +33,13 @@ try:  # the optional `warp` extra
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("physics='warp' needs mujoco_warp, which the 'warp' extra installs: "
                       f"pip install 'legged-cmorl[warp]' ({exc})") from exc
+
+
+# Domain randomisation writes these (host mirrors below, uploaded on change)...
+_RANDOMISED = ("geom_friction", "body_mass", "body_inertia")
+# ...and mujoco_warp.set_const derives these from them: all held per world.
+_PER_ENV_FIELDS = _RANDOMISED + ("body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0",
+                                 "actuator_acc0")
 
 
 def _unstable_mask() -> int:
@@ -54,7 +62,9 @@ class WarpBatchPhysics:
         self.substeps = substeps
         self.device = wp.get_device(device) if device is not None else wp.get_preferred_device()
         with wp.ScopedDevice(self.device):
-            self.wmodel = mjw.put_model(model)
+            # Per-world copies of the randomised fields and of what set_const derives from them.
+            self.wmodel = mjw.put_model(model, batch_sizes={name: num_envs for name in _PER_ENV_FIELDS
+                                                            if getattr(model, name).size})
             self.wmodel.opt.warn_overflow = 0  # overflow is reported through unstable(), not printed
             self.wdata = mjw.make_data(model, nworld=num_envs)
             B, S = num_envs, substeps
@@ -79,6 +89,9 @@ class WarpBatchPhysics:
         self._held_contacts: np.ndarray | None = None
         self._held: np.ndarray | None = None
         self.home_key = model.key("home").id if _has_key(model, "home") else -1
+        # float64 host mirrors of the randomised fields, [B, ...] (what env_model and state_dict report)
+        self._fields = {name: np.tile(getattr(model, name), (num_envs,) + (1,) * getattr(model, name).ndim)
+                        for name in _RANDOMISED}
 
     # -- host <-> device ------------------------------------------------------------------------------------
     def _upload(self) -> None:
@@ -168,16 +181,18 @@ class WarpBatchPhysics:
 
     # -- snapshot -------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        """The device state that decides later steps (float32 as Warp holds it) and the last foot contacts."""
+        """The device state that decides later steps (float32 as Warp holds it), the randomised model fields
+        (set_const re-derives the rest on load) and the last foot contacts."""
         d = self.wdata
         state = {name: getattr(d, name).numpy().copy() for name in ("qpos", "qvel", "ctrl", "time",
                                                                         "qacc_warmstart")}
         return {"backend": "warp", "state": state, "overflow": self._overflow.copy(),
-                "foot_contacts": self.foot_contacts_now().copy()}
+                "foot_contacts": self.foot_contacts_now().copy(),
+                "model": {name: values.copy() for name, values in self._fields.items()}}
 
     def load_state_dict(self, state: dict[str, Any], where: str = "physics") -> None:
         """Restore `state_dict()` of a Warp batch of the same model and size; ValueError naming a bad field."""
-        check_keys(state, {"backend", "state", "overflow", "foot_contacts"}, where)
+        check_keys(state, {"backend", "state", "overflow", "foot_contacts", "model"}, where)
         if state["backend"] != "warp":
             raise ValueError(f"{where}.backend: expected 'warp' (this env's physics), got {state['backend']!r}")
         d, B = self.wdata, self.num_envs
@@ -188,6 +203,13 @@ class WarpBatchPhysics:
         overflow = check_array(state["overflow"], f"{where}.overflow", (B,), np.integer)
         nfoot = self._foot.stop - self._foot.start
         contacts = check_array(state["foot_contacts"], f"{where}.foot_contacts", (B, nfoot), np.bool_)
+        check_keys(state["model"], set(_RANDOMISED), f"{where}.model")
+        fields = {name: check_array(state["model"][name], f"{where}.model.{name}", values.shape, np.floating)
+                  for name, values in self._fields.items()}
+        for name, values in fields.items():
+            self._fields[name][...] = values
+        self._upload_fields(_RANDOMISED)
+        self._set_const()
         with wp.ScopedDevice(self.device):
             for name, values in arrays.items():
                 getattr(d, name).assign(values.astype(np.float32))
@@ -197,13 +219,34 @@ class WarpBatchPhysics:
         self._held_contacts = contacts.copy()
         self._held = np.ones(B, dtype=bool)
 
-    # -- domain randomisation (not supported) ---------------------------------------------------------------
+    # -- domain randomisation -------------------------------------------------------------------------------
     def set_geom_friction(self, ids: np.ndarray, geom_ids: np.ndarray, mu: np.ndarray) -> None:
-        raise NotImplementedError("physics='warp' has no per-env model fields: use randomize=False")
+        """Sliding friction mu [len(ids)] on geoms `geom_ids` of envs `ids` (the feet, which have contact priority)."""
+        self._fields["geom_friction"][np.ix_(ids, geom_ids, [0])] = mu[:, None, None]
+        self._upload_fields(("geom_friction",))
 
     def set_body_mass(self, ids: np.ndarray, body_ids: np.ndarray, mass: np.ndarray, inertia: np.ndarray) -> None:
-        raise NotImplementedError("physics='warp' has no per-env model fields: use randomize=False")
+        """Per-env masses [n, K] and diagonal inertias [n, K, 3] of bodies `body_ids`; recomputes model constants."""
+        self._fields["body_mass"][np.ix_(ids, body_ids)] = mass
+        self._fields["body_inertia"][np.ix_(ids, body_ids)] = inertia
+        self._upload_fields(("body_mass", "body_inertia"))
+        self._set_const()
+
+    def _upload_fields(self, names: tuple[str, ...]) -> None:
+        with wp.ScopedDevice(self.device):
+            for name in names:
+                getattr(self.wmodel, name).assign(self._fields[name].astype(np.float32))
+
+    def _set_const(self) -> None:
+        """Re-derive the per-world constants (every world: mujoco_warp.set_const takes no world subset)."""
+        with wp.ScopedDevice(self.device):
+            self._upload()
+            mjw.set_const(self.wmodel, self.wdata)
 
     def env_model(self, env_id: int) -> mujoco.MjModel:
-        """The shared model (every world has the same parameters: no domain randomisation on this backend)."""
-        return self.model
+        """A standalone MjModel of env `env_id` with its randomised parameters (for rendering or checks)."""
+        out = copy.copy(self.model)
+        for name, values in self._fields.items():
+            getattr(out, name)[...] = values[env_id]
+        mujoco.mj_setConst(out, mujoco.MjData(out))
+        return out
