@@ -29,7 +29,7 @@ def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, env_index_of
     `env_index_offset`: None (one random stream for the batch), or the global index of env 0, giving every env its
     own stream seeded from (seed, global index) (`envs.streams`; data-parallel training uses it).
     `physics`: "mujoco" (default) or "warp" (MuJoCo Warp on `device`: "cpu", "cuda", "cuda:1"; Warp's default when
-    None); "warp" needs the `warp` extra and randomize=False (docs/tasks.md, "Physics backends")."""
+    None); "warp" needs the `warp` extra (docs/tasks.md, "Physics backends")."""
     from legged_cmorl.robots import load_robot
 
     config = resolve_config(task, overrides)

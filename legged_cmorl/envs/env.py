@@ -48,7 +48,7 @@ class LocomotionEnv:
         seeded from (seed, env_index_offset + i), so a batch split across processes steps as one (`envs.streams`).
 
         `physics`: "mujoco" (`mujoco.batch`, the default) or "warp" (MuJoCo Warp on `device`, Warp's default when
-        None; needs the `warp` extra and randomize=False: docs/tasks.md, "Physics backends")."""
+        None; needs the `warp` extra: docs/tasks.md, "Physics backends")."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: expected a positive integer, got {num_envs!r}")
         if physics not in PHYSICS_BACKENDS:

@@ -1,4 +1,4 @@
-"""Batched MuJoCo stepping behind one small class, so a GPU backend (MuJoCo Warp) could replace it.
+"""Batched MuJoCo stepping behind one small class; `physics_warp.WarpBatchPhysics` is the same seam on MuJoCo Warp.
 
 `BatchPhysics` owns every env's simulation state as rows of a `mujoco.batch.Batch` (mujoco >= 4): one C call steps
 all envs for all substeps of a control step on a persistent thread pool, with no Python loop over envs. Measured on

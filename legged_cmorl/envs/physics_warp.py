@@ -7,8 +7,8 @@ compiled task model (`build_task_model`: the same contact sensors) with the same
 
 - Warp computes in float32, so trajectories follow the `mujoco.batch` ones within a tolerance, not bit for bit
   (tests/test_physics_warp.py states and checks it).
-- Per-env model fields are not supported: `set_geom_friction` / `set_body_mass` raise, so the env refuses
-  `randomize=True` with this backend. `env_model` returns the shared model.
+- Domain randomisation writes per-world model fields (`put_model` batch sizes) and reruns `mujoco_warp.set_const`
+  on every world (it takes no world subset); the derived constants match `mj_setConst` to float32 rounding.
 - Health: a world is unstable on NaN/inf, a velocity above MAX_ABS_QVEL, or a Warp overflow flag (bad qacc,
   constraint or contact buffers full); MuJoCo's C warning counters do not exist here.
 - The task terms are numpy, so every control step copies qpos/qvel (and the recorded substep forces and sensors)
