@@ -174,3 +174,23 @@ def test_warp_resets_a_blown_up_env_like_mujoco_batch():
         obs, _, _, terminated, _, info = env.step(actions)
         assert info["physics_reset"].tolist() == [True] + [False] * (NUM_ENVS - 1)
         assert terminated[0] and np.all(np.isfinite(obs)) and np.abs(env.qvel).max() < 1e3
+
+
+@pytest.mark.warp
+@needs_warp
+def test_warp_follows_mujoco_batch_through_a_partial_randomised_reset():
+    """Env 0 falls (dropped below the fall height) and is reset with new random parameters mid-run; every env,
+    the reset one and those that go on, keeps following mujoco.batch."""
+    ref, warp, rng = _pair("quadruped", randomize=True)
+    low = ref.qpos[:1].copy()
+    low[0, 2] = 0.5 * ref.robot.fall_height
+    actions = rng.normal(0.0, 0.3, (12, NUM_ENVS, ref.action_dim)).astype(np.float32)
+    for env in (ref, warp):
+        env.set_state(low, np.zeros((1, ref.model.nv)), env_ids=[0])
+    for k, act in enumerate(actions):
+        a, b = ref.step(act), warp.step(act)
+        assert np.array_equal(a[3], b[3]) and a[3].tolist() == [k == 0] + [False] * (NUM_ENVS - 1)
+        assert np.array_equal(ref.foot_contacts, warp.foot_contacts)
+        assert np.abs(ref.qpos - warp.qpos).max() <= QPOS_TOL and np.abs(ref.qvel - warp.qvel).max() <= QVEL_TOL
+    mine, theirs = ref.physics.env_model(0), warp.physics.env_model(0)
+    assert np.array_equal(mine.body_mass, theirs.body_mass)
