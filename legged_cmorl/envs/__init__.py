@@ -28,26 +28,28 @@ __all__ = ["make", "list_tasks", "task_spec", "LocomotionEnv", "ObsTerm", "TaskC
 
 
 def make(task: str = "quadruped", num_envs: int = 1, seed: int = 0, env_index_offset: int | None = None,
-         **overrides: Any) -> Any:
+         physics: str = "mujoco", device: str | None = None, **overrides: Any) -> Any:
     """Build `num_envs` batched envs of `task` (a legged task, or `mo-gymnasium:ENV_ID`); unknown tasks or override
     keys raise ValueError naming them.
 
-    `env_index_offset` (legged tasks): None (one random stream for the batch), or the global index of env 0, giving
-    every env its own stream seeded from (seed, global index) (`envs.streams`; data-parallel training uses it)."""
+    Legged tasks only: `env_index_offset` is None (one random stream for the batch) or the global index of env 0,
+    giving every env its own stream seeded from (seed, global index) (`envs.streams`; data-parallel training uses
+    it); `physics` is "mujoco" (default) or "warp" (MuJoCo Warp on `device`: "cpu", "cuda", "cuda:1"; Warp's
+    default when None), which needs the `warp` extra (docs/tasks.md, "Physics backends")."""
     from legged_cmorl.robots import load_robot
 
     if is_mo_gymnasium_task(task):
         from legged_cmorl.envs.mo_gymnasium import MoGymnasiumEnv
 
-        if env_index_offset is not None:
-            raise ValueError(f"{task}: per-env random streams (env_index_offset) are for the legged tasks; "
-                             f"an MO-Gymnasium env seeds env i with seed + i")
+        if env_index_offset is not None or physics != "mujoco" or device is not None:
+            raise ValueError(f"{task}: env_index_offset, physics and device are for the legged tasks; an "
+                             f"MO-Gymnasium env steps gymnasium's own simulation and seeds env i with seed + i")
         return MoGymnasiumEnv(task, num_envs=num_envs, seed=seed, **overrides)
 
     config = resolve_config(task, overrides)
     robot = load_robot(config.robot)
     return LocomotionEnv(task_spec(task), robot, config, num_envs=num_envs, seed=seed,
-                         env_index_offset=env_index_offset)
+                         env_index_offset=env_index_offset, physics=physics, device=device)
 
 
 register_gymnasium()
