@@ -133,3 +133,16 @@ def test_config_json_is_refused_with_a_config_error_or_loads_a_valid_config(data
     except ConfigError:
         return
     apply_overrides(config, [])  # passes validation as it stands
+
+
+def test_a_removed_setting_reads_only_at_the_value_the_code_behaves_as(tmp_path):
+    """A config.json written while `comoga.protect_unpreferred` existed still loads at its one surviving value, as
+    today's config; the other value is refused by name (the run trained a behaviour this version does not have)."""
+    data = TrainConfig().to_dict()
+    path = tmp_path / "config.json"
+    for key, kept, gone in (("protect_unpreferred", True, False), ("distill_fresh_optimizer", False, True)):
+        path.write_text(json.dumps({**data, "comoga": {**data["comoga"], key: kept}}))
+        assert load_config_file(path).to_dict() == data
+        path.write_text(json.dumps({**data, "comoga": {**data["comoga"], key: gone}}))
+        with pytest.raises(ConfigError, match=f"comoga.{key}={json.dumps(gone)}: this setting was removed"):
+            load_config_file(path)

@@ -104,10 +104,30 @@ def default_config_type(algo: str) -> type:
     return CONFIG_TYPES[get_algorithm(algo).trainer]
 
 
+# Settings that no longer exist, with the one value today's code behaves as: a config.json that holds one at that
+# value reads as today's config (its run trained exactly so); any other value names the setting and refuses.
+RETIRED_SETTINGS: dict[str, Any] = {"comoga.protect_unpreferred": True, "comoga.distill_fresh_optimizer": False}
+
+
+def without_retired_settings(data: dict[str, Any]) -> dict[str, Any]:
+    """`data` (a config.json object) without its `RETIRED_SETTINGS` keys; ConfigError for one at another value."""
+    out = dict(data)
+    for name, value in RETIRED_SETTINGS.items():
+        section, key = name.split(".", 1)
+        if isinstance(out.get(section), dict) and key in out[section]:
+            if out[section][key] != value:
+                raise ConfigError(f"{name}={json.dumps(out[section][key])}: this setting was removed; this version "
+                                  f"trains only as {name}={json.dumps(value)}")
+            out[section] = {k: v for k, v in out[section].items() if k != key}
+    return out
+
+
 def config_from_dict(data: Any) -> TrainConfig | PpoLagConfig:
-    """A run's config.json as the config of its algorithm (`run.algo`; default comoga)."""
+    """A run's config.json as the config of its algorithm (`run.algo`; default comoga); settings that were removed
+    are accepted at the value today's code behaves as (`RETIRED_SETTINGS`)."""
     if not isinstance(data, dict):
         raise ConfigError(f"config: expected a JSON object, got {type(data).__name__}")
+    data = without_retired_settings(data)
     run = data.get("run") if isinstance(data.get("run"), dict) else {}
     algo = run.get("algo", RunConfig.algo)
     try:
@@ -189,6 +209,7 @@ def changed_settings(config: dict[str, Any]) -> list[str]:
     aside), so a reproduce command states the whole run rather than trusting that the defaults did not move since,
     and a benchmark can tell a run trained with other settings from its own."""
     defaults = default_config_type(config.get("run", {}).get("algo", RunConfig.algo))().to_dict()
+    config = without_retired_settings(config)
     out = []
     for section, values in defaults.items():
         for key, default in values.items():
