@@ -82,6 +82,25 @@ def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], 
     )
 
 
+def _name_the_shipped_folder(path: Path, folder: Path) -> None:
+    """An evaluation document's `subject` names the shipped folder instead of the training machine's run folder."""
+    doc = json.loads(path.read_text())
+    subject = doc.get("subject")
+    if isinstance(subject, dict):
+        where = _repository_relative(folder)
+        subject.update(source=f"{where}/checkpoints/latest.pt", run_dir=where)
+        atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+
+
+def _repository_relative(folder: Path) -> str:
+    """`folder` relative to the package's parent (legged_cmorl/policies/<task>), else as given."""
+    root = Path(SHIPPED_POLICIES_DIR).resolve().parents[1]
+    try:
+        return folder.resolve().relative_to(root).as_posix()
+    except ValueError:
+        return folder.as_posix()
+
+
 def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLICIES_DIR, status: str = "") -> Path:
     """Copy the policy of `run_dir` (with its evaluation) into `dest_root/<task>/`; returns that folder.
 
@@ -110,6 +129,9 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
         (staging / "eval").mkdir()
         for name in EVAL_FILES:
             shutil.copy2(eval_dir / name, staging / "eval" / name)
+        for name in EVAL_FILES:
+            if name.endswith(".json"):
+                _name_the_shipped_folder(staging / "eval" / name, final)
         atomic_write_text(staging / "check.json", json.dumps(short_check(staging), indent=2) + "\n")
         atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload, status))
         old = None

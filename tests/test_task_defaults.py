@@ -42,10 +42,12 @@ def test_every_default_names_a_task_and_a_setting_some_method_has() -> None:
         assert describe(task)["training_defaults"] == values  # `legged-cmorl tasks` shows the recipe
 
 
-def test_the_biped_trains_its_recipe_and_the_quadruped_the_dataclass_defaults() -> None:
+def test_each_task_trains_its_recipe() -> None:
     biped = build_config(_train_args("--task", "biped"))
     assert (biped.run.iterations, biped.comoga.warmup_iterations, biped.comoga.cost_margin) == (500, 300, 0.2)
     quadruped, plain = build_config(_train_args()), TrainConfig()
+    assert quadruped.run.iterations == 700  # its recipe's only item
+    quadruped.run.iterations = plain.run.iterations
     assert quadruped.to_dict() == plain.to_dict()
     assert build_config(_train_args("--task", "quadruped", "--algo", "ls")).comoga == plain.comoga
     # the task named through --set gets its defaults as well as through --task
@@ -65,12 +67,15 @@ def test_ppo_lag_takes_the_defaults_it_has_a_field_for() -> None:
     assert (config.run.iterations, config.ppo_lag.cost_margin) == (500, 0.2)  # no warm-up field: not applied
     assert task_default_items(PpoLagConfig(), "biped") == ["run.iterations=500", "ppo_lag.cost_margin=0.2"]
     assert ppo_lag_config("biped", iterations=3, overrides=["cost_margin=0.3"]).ppo_lag.cost_margin == 0.3
-    assert ppo_lag_config("quadruped").to_dict() == PpoLagConfig().to_dict()
+    quadruped = ppo_lag_config("quadruped")
+    assert quadruped.run.iterations == 700
+    quadruped.run.iterations = PpoLagConfig().run.iterations
+    assert quadruped.to_dict() == PpoLagConfig().to_dict()
     assert task_default_items(TrainConfig(), "no-such-task") == []  # the env reports an unknown task
 
 
 def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
-    assert (default_iterations("quadruped"), default_iterations("biped")) == (350, 500)
+    assert (default_iterations("quadruped"), default_iterations("biped")) == (700, 500)
     assert expected_changes("ls", [], "biped") == {"comoga.cost_margin=0.2", "comoga.warmup_iterations=300"}
     assert expected_changes("ppo-lag", [], "biped") == {"ppo_lag.cost_margin=0.2"}
     assert expected_changes("ls", [], "quadruped") == set()

@@ -5,7 +5,7 @@
 Every method trains with the task's own training defaults (`runner.task_defaults`: the biped's longer warm-up and
 margin), as `legged-cmorl train --task TASK` would; `--set KEY=VALUE` moves a setting on top of them for every
 method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`, `network.*`). Without `--budget`, each run
-trains the task's training length (the quadruped 350 iterations, the biped 500).
+trains the task's training length (the quadruped 700 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
 and, from the budget, the same number of iterations): an rsl_rl-trained method (ppo-lag) through
@@ -94,7 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--budget", type=_positive, default=None, metavar="ENV_STEPS",
                         help="env steps per run (rounded up to whole iterations of num_envs x steps_per_env); "
                              "default the task's training iterations x num_envs x steps_per_env (the quadruped "
-                             "4 300 800, the biped 6 144 000)")
+                             "8 601 600, the biped 6 144 000)")
     parser.add_argument("--seeds", type=_positive, default=3, help="seeds per method: 0..S-1 (default 3)")
     parser.add_argument("--algos", type=_algos, default=None,
                         help=f"comma-separated methods (default every one: {','.join(all_algos())})")
@@ -127,7 +127,8 @@ def _default_config(algo: str, task: str) -> Any:
 
 
 def default_iterations(task: str) -> int:
-    """The iterations `legged-cmorl train --task TASK` trains (350; the biped 500): the default budget's."""
+    """The iterations `legged-cmorl train --task TASK` trains (the quadruped 700, the biped 500): the default
+    budget's."""
     return int(_default_config("comoga", task).run.iterations)
 
 

@@ -110,6 +110,9 @@ TASKS: dict[str, TaskSpec] = _table(
         # The paper commands forward -1..2 m/s; these narrower ranges train in minutes on a CPU.
         commands=CommandRanges(lin_vel_x=(-0.5, 1.5), lin_vel_y=(-0.3, 0.3), yaw_rate=(-0.5, 0.5),
                                stand_fraction=0.1, resample_s=5.0),
+        # Forward walking is learned in the first 350 iterations; backward, sideways and slow commands take the
+        # next 350 (docs/results.md, "Tracking").
+        training={"iterations": 700},
     ),
     TaskSpec(
         name="biped",

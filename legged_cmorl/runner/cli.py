@@ -23,8 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default=None, help="task name (legged-cmorl tasks lists them); default quadruped")
     parser.add_argument("--algo", default=None, help="the algorithm, default comoga: " + algorithms_help())
     parser.add_argument("--iterations", type=int_in_range(0), default=None,
-                        help="total training iterations (also on --resume); default the task's (350; the biped 500: "
-                             "its declaration in legged_cmorl/envs/tasks.py)")
+                        help="total training iterations (also on --resume); default the task's (the quadruped 700, the "
+                             "biped 500: their declarations in legged_cmorl/envs/tasks.py; else 350)")
     parser.add_argument("--num-envs", type=int_in_range(1), default=None, help="parallel environments")
     parser.add_argument("--seed", type=seed, default=None, help="random seed, in [0, 2^32 - 1]")
     parser.add_argument("--run-dir", default=None, help="run folder (default runs/<task>-<algo>-<time>)")

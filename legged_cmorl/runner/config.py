@@ -42,7 +42,7 @@ class RunConfig:
     algo: str = "comoga"
     num_envs: int = 512
     seed: int = 0
-    iterations: int = 350  # the comoga section's 150 warm-up iterations, then 200 universal ones
+    iterations: int = 350  # a task's declaration may set its own (the quadruped 700, the biped 500)
     steps_per_env: int = 24
     save_interval: int = 50
     # 1: the env's physics threads share the cores, and a second OpenMP thread spinning beside them slows the
