@@ -72,7 +72,28 @@ class StepResult:
     unstable: np.ndarray  # bool [B], NaN / MuJoCo warning / absurd velocity: the state must be reset
 
 
-class BatchPhysics:
+class HeldFootContacts:
+    """Foot contacts of the last call, of either physics backend: live from the contact sensors, except for envs
+    whose contacts a restored state holds (`_held` [B] bool, `_held_contacts` [B, F]) until they are reset or set."""
+
+    _sensordata: np.ndarray
+    _foot: Any
+    _held: np.ndarray | None
+    _held_contacts: np.ndarray | None
+
+    def foot_contacts_now(self) -> np.ndarray:
+        """bool [B, F] from the sensors of the last call (after step: the last substep; after reset: the state)."""
+        live = self._sensordata[:, self._foot] > 0
+        if self._held is None:
+            return live
+        return np.where(self._held[:, None], self._held_contacts, live)
+
+    def _release_held(self, ids: np.ndarray) -> None:
+        if self._held is not None:
+            self._held[ids] = False
+
+
+class BatchPhysics(HeldFootContacts):
     """num_envs simulations of one model, stepped `substeps` physics steps per control step."""
 
     def __init__(self, model: mujoco.MjModel, robot: RobotSpec, num_envs: int, substeps: int, num_threads: int,
@@ -143,17 +164,6 @@ class BatchPhysics:
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
         self.batch.forward(ids, stage=_STAGE_ACC)
-
-    def foot_contacts_now(self) -> np.ndarray:
-        """bool [B, F] from the sensors of the last call (after step: the last substep; after reset: the state)."""
-        live = self._sensordata[:, self._foot] > 0
-        if self._held is None:
-            return live
-        return np.where(self._held[:, None], self._held_contacts, live)
-
-    def _release_held(self, ids: np.ndarray) -> None:
-        if self._held is not None:
-            self._held[ids] = False
 
     # -- snapshot (exact resume) ----------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -23,7 +23,15 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from legged_cmorl.envs.physics import MAX_ABS_QVEL, StepResult, _as_slice, _has_key, check_array, check_keys
+from legged_cmorl.envs.physics import (
+    MAX_ABS_QVEL,
+    HeldFootContacts,
+    StepResult,
+    _as_slice,
+    _has_key,
+    check_array,
+    check_keys,
+)
 from legged_cmorl.envs.terms import joint_power
 from legged_cmorl.robots.spec import RobotSpec
 
@@ -48,7 +56,7 @@ def _unstable_mask() -> int:
     return int(kind.BADQACC | kind.NEFC | kind.NJMAX_NNZ | kind.BROADPHASE | kind.NARROWPHASE)
 
 
-class WarpBatchPhysics:
+class WarpBatchPhysics(HeldFootContacts):
     """num_envs Warp worlds of one model, stepped `substeps` physics steps per control step.
 
     `qpos`, `qvel`, `ctrl` are float64 host arrays [B, nq|nv|nu] the env reads and writes, as with `BatchPhysics`;
@@ -167,17 +175,6 @@ class WarpBatchPhysics:
         self.qpos[ids] = qpos
         self.qvel[ids] = qvel
         self._forward(ids)
-
-    def foot_contacts_now(self) -> np.ndarray:
-        """bool [B, F] from the sensors of the last call (after step: the last substep; after reset: the state)."""
-        live = self._sensordata[:, self._foot] > 0
-        if self._held is None:
-            return live
-        return np.where(self._held[:, None], self._held_contacts, live)
-
-    def _release_held(self, ids: np.ndarray) -> None:
-        if self._held is not None:
-            self._held[ids] = False
 
     # -- snapshot -------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
