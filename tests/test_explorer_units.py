@@ -127,6 +127,42 @@ def test_scene_stream_poses_match_mujoco_geom_poses():
         server.stop()
 
 
+def test_scene_messages_are_queued_on_viser_s_event_loop():
+    """viser's sender wake-up is only safe from its own loop's thread: work handed over runs there, its errors come
+    back to the caller, and from the loop itself it runs inline (no deadlock)."""
+    import asyncio
+    import threading
+
+    import viser
+
+    from apps.explorer.scene import on_event_loop
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        loop = server.get_event_loop()
+        seen: list[int] = []
+        on_event_loop(loop, lambda: seen.append(threading.get_ident()))
+        async def loop_thread() -> int:
+            return threading.get_ident()
+
+        assert seen == [asyncio.run_coroutine_threadsafe(loop_thread(), loop).result(5)] != [threading.get_ident()]
+
+        def fail() -> None:
+            raise ValueError("bad pose")
+
+        with pytest.raises(ValueError, match="bad pose"):
+            on_event_loop(loop, fail)
+
+        async def nested() -> list[str]:
+            out: list[str] = []
+            on_event_loop(loop, lambda: out.append("inline"))
+            return out
+
+        assert asyncio.run_coroutine_threadsafe(nested(), loop).result(5) == ["inline"]
+    finally:
+        server.stop()
+
+
 # ---------------------------------------------------------------- front.json
 def _front(tmp_path, **change):
     doc = {"task": "quadruped", "objective_names": ["a", "b"], "constraint_names": ["c"], "thresholds": [0.1],

@@ -8,6 +8,9 @@ robot moves that root the other way, so every browser's camera keeps its own orb
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -17,6 +20,34 @@ from .geometry import capsule_mesh, cylinder_mesh
 
 VISIBLE_GROUPS = (0, 1, 2)  # what MuJoCo's own viewer draws by default
 PLANE_EXTENT = 40.0  # m, the half size drawn for an infinite (size 0) plane
+LOOP_TIMEOUT_S = 5.0  # the longest a frame waits for viser's event loop to apply it
+
+
+def on_event_loop(loop: asyncio.AbstractEventLoop, work: Callable[[], None], timeout: float = LOOP_TIMEOUT_S) -> None:
+    """Run `work` on viser's event loop and wait for it.
+
+    viser wakes its per-client senders through an asyncio.Event that it sets from whichever thread queues a message;
+    from the simulation thread that races the loop removing a disconnecting client's waiter ("deque mutated during
+    iteration"), and the frame is lost half way. Queued from the loop's own thread the same messages are safe.
+    """
+    try:
+        if asyncio.get_running_loop() is loop:
+            work()
+            return
+    except RuntimeError:  # no loop runs in this thread: the usual case
+        pass
+    done: concurrent.futures.Future[None] = concurrent.futures.Future()
+
+    def run() -> None:
+        try:
+            work()
+        except BaseException as exc:  # handed to the waiting thread
+            done.set_exception(exc)
+        else:
+            done.set_result(None)
+
+    loop.call_soon_threadsafe(run)
+    done.result(timeout=timeout)
 
 
 def geom_rgba(model: mujoco.MjModel, g: int) -> np.ndarray:
@@ -113,14 +144,19 @@ class SceneStream:
         self.updates = 0
 
     def update(self, datas: list[mujoco.MjData], follow: np.ndarray | None = None) -> None:
-        """Move every lane's bodies to its MjData (kinematics must be current); `follow` = world xy to centre on."""
-        with self.server.atomic():
-            for lane, data in zip(self.lanes, datas):
-                for b, frame in lane.bodies.items():
-                    frame.position = data.xpos[b]
-                    frame.wxyz = data.xquat[b]
-            if follow is not None:
-                self.root_frame.position = (-float(follow[0]), -float(follow[1]), 0.0)
+        """Move every lane's bodies to its MjData (kinematics must be current); `follow` = world xy to centre on.
+
+        The poses are queued on viser's event loop (`on_event_loop`), one atomic group per frame."""
+        def move() -> None:
+            with self.server.atomic():
+                for lane, data in zip(self.lanes, datas):
+                    for b, frame in lane.bodies.items():
+                        frame.position = data.xpos[b]
+                        frame.wxyz = data.xquat[b]
+                if follow is not None:
+                    self.root_frame.position = (-float(follow[0]), -float(follow[1]), 0.0)
+
+        on_event_loop(self.server.get_event_loop(), move)
         self.updates += 1
 
     def remove(self) -> None:
