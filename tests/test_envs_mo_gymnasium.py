@@ -136,3 +136,21 @@ def test_the_envs_info_passes_through_on_the_step_every_env_ends():
     _, _, _, _, _, first = env.step(zero)
     _, _, _, _, trunc, last = env.step(zero)  # both envs time out: their step info is in the final info only
     assert trunc.all() and {"x_velocity", "reward_ctrl"} <= set(first) & set(last)
+
+
+def test_train_cost_flag_names_the_constraint(tmp_path, capsys):
+    """`train --cost velocity` is the one flag for a constrained MO-Gymnasium task; bad names and resume say why."""
+    import json
+
+    from legged_cmorl.cli import main
+
+    run = tmp_path / "run"
+    base = ["train", "--task", CHEETAH, "--iterations", "1", "--num-envs", "4", "--set", "run.steps_per_env=8",
+            "--set", "comoga.num_groups=2", "--no-progress"]
+    assert main([*base, "--cost", "velocity", "--run-dir", str(run)]) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["run"]["env_overrides"]["cost"] == ["velocity"]
+    assert main([*base, "--cost", "speed", "--run-dir", str(tmp_path / "bad")]) == 2
+    assert "unknown cost 'speed'" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "--iterations", "2", "--cost", "velocity"]) == 2
+    assert "--cost cannot be changed" in capsys.readouterr().err

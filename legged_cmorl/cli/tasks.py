@@ -93,7 +93,7 @@ def main(args: argparse.Namespace) -> int:
         if t["training_defaults"]:
             print("  trains with: " + ", ".join(f"{k}={v}" for k, v in t["training_defaults"].items()))
     print(f"{mo['task']}  (any MO-Gymnasium env with Box spaces; docs/mo-gymnasium.md)")
-    print("  objectives: the env's reward vector; costs (--set 'run.env_overrides.cost=[...]'): info (the env's "
+    print("  objectives: the env's reward vector; costs (train --cost NAME, repeatable): info (the env's "
           f"info['cost']), velocity (Safety-Gymnasium's limit), per-step threshold {mo['default_threshold']:g} "
           "unless run.env_overrides.cost_thresholds says otherwise")
     print("    velocity limits (m/s): " + ", ".join(f"{f} {v:g}" for f, v in mo["velocity_limits"].items()))

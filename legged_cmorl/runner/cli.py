@@ -7,6 +7,7 @@ each stepping --num-envs envs (`runner.distributed`, docs/training.md "Distribut
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from typing import Any
@@ -32,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace a run already in --run-dir")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override, e.g. --set comoga.max_kl=0.02 (repeatable)")
+    parser.add_argument("--cost", action="append", default=[], metavar="NAME",
+                        help="a constraint of an mo-gymnasium:ENV_ID task, repeatable: velocity (Safety-Gymnasium's "
+                             "velocity limit) or info (the env's info['cost']); the same as "
+                             "--set 'run.env_overrides.cost=[NAME, ...]'")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--device", default="cpu",
                         help="the learner's torch device: cpu (default), cuda or cuda:INDEX (networks, rollout "
@@ -62,10 +67,19 @@ def build_config(args: argparse.Namespace) -> TrainConfig | PpoLagConfig:
     return make_config(flat + list(args.overrides))
 
 
+def cost_overrides(costs: list[str]) -> list[str]:
+    """`--cost NAME ...` as the one `--set` item it stands for (the names are checked by the task's env)."""
+    return [f"run.env_overrides.cost={json.dumps(list(costs))}"] if costs else []
+
+
 def main(args: argparse.Namespace) -> int:
     from legged_cmorl.algo.registry import get_algorithm
     from legged_cmorl.runner.session import RunDirError
 
+    if args.cost and args.resume is not None:
+        print("error: --resume continues a run with its own config.json; --cost cannot be changed", file=sys.stderr)
+        return 2
+    args.overrides = cost_overrides(args.cost) + list(args.overrides)
     try:
         rsl_rl = args.algo is not None and get_algorithm(args.algo).trainer == "rsl_rl"
     except ValueError as exc:
