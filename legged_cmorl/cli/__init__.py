@@ -34,6 +34,8 @@ BENCHMARKS: dict[str, Command] = {
     "learn": Command("legged_cmorl.bench.learn", "train every method on the same budget and compare fronts"),
     "export": Command("legged_cmorl.bench.export", "onnxruntime vs torch inference latency"),
     "scale": Command("legged_cmorl.bench.scale", "data-parallel training throughput at 1..K torchrun ranks"),
+    "morl-baselines": Command("legged_cmorl.bench.morl_baselines",
+                              "a morl-baselines algorithm (CAPQL) on an MO-Gymnasium env, scored as `eval` scores"),
 }
 
 
