@@ -8,6 +8,7 @@ unpickled, executes code writing a marker file. Each test first proves the paylo
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -83,8 +84,8 @@ def test_benchmarks_and_shipping_refuse_it_too(hostile_run, tmp_path, capsys):
 
     run, marker = hostile_run
     for argv in (["bench", "export", str(run)], ["bench", "explore", str(run)]):
-        with pytest.raises(CheckpointError, match="refused: .*global 'exec'"):
-            main(argv)
+        assert main(argv) == 2
+        assert re.search("^error: .*refused: .*global 'exec'", capsys.readouterr().err, re.M)
     assert ship_main([str(run), "--dest", str(tmp_path / "policies")]) == 2
     assert _refused(capsys.readouterr().err)
     assert not marker.exists() and not (tmp_path / "policies").exists()

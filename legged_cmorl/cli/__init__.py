@@ -99,3 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        # A missing, unreadable or refused run folder ends any command with one line. (Raised, so its module is
+        # loaded; looked up, not imported, so commands that never touch a checkpoint stay free of torch.)
+        checkpoint = sys.modules.get("legged_cmorl.checkpoint")
+        if checkpoint is not None and isinstance(exc, checkpoint.CheckpointError):
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        raise
