@@ -44,3 +44,19 @@ def test_capql_is_trained_and_scored_on_the_grid(tmp_path, capsys):
 def test_an_unknown_env_is_refused():
     with pytest.raises(SystemExit, match="not a registered MO-Gymnasium env"):
         main(["bench", "morl-baselines", "--env", "mo-nothing-v0", "--steps", "10"])
+
+
+def test_score_matches_a_brute_force_front():
+    """`score` keeps exactly the points no other point dominates, and measures the area they dominate above the
+    reference point (counted by hand)."""
+    from legged_cmorl.bench.morl_baselines import score
+
+    points = np.array([[3.0, 1.0], [1.0, 3.0], [2.0, 2.0], [1.0, 1.0], [2.5, 0.5]])
+    prefs = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    metrics, on_front = score(prefs, points, np.zeros(2))
+    brute = [not any(np.all(q >= p) and np.any(q > p) for q in points) for p in points]
+    assert on_front.tolist() == brute == [True, True, True, False, False]
+    # the union of the boxes [0,3]x[0,1], [0,1]x[0,3] and [0,2]x[0,2], counted in unit cells: 3 + 2 + 1 = 6
+    assert metrics["hypervolume"] == pytest.approx(6.0)
+    assert metrics["expected_utility"] == pytest.approx(np.mean([3.0, 2.0, 3.0]))
+    assert metrics["front_size"] == 3

@@ -57,15 +57,17 @@ def _import_morl_baselines() -> tuple[Any, Any, Any, Any]:
     return CAPQL, policy_evaluation_mo, hypervolume, expected_utility
 
 
-def score(preferences: np.ndarray, points: np.ndarray, reference_point: np.ndarray) -> dict[str, Any]:
-    """The metrics `legged-cmorl eval` reports for an MO-Gymnasium run (no constraints: every point feasible)."""
+def score(preferences: np.ndarray, points: np.ndarray, reference_point: np.ndarray
+          ) -> tuple[dict[str, Any], np.ndarray]:
+    """The metrics `legged-cmorl eval` reports for an MO-Gymnasium run (no constraints: every point feasible), and
+    the mask of the points on the front."""
     from legged_cmorl.evaluate.metrics import expected_utility, hypervolume_from, non_dominated_mask, sparsity
 
     on_front = non_dominated_mask(points)
     front = points[on_front]
     return {"hypervolume": hypervolume_from(front, reference_point),
             "expected_utility": expected_utility(preferences, front), "sparsity": sparsity(front),
-            "front_size": int(on_front.sum()), "on_front": on_front.tolist()}
+            "front_size": int(on_front.sum())}, on_front
 
 
 def main(args: argparse.Namespace) -> int:
@@ -103,16 +105,17 @@ def main(args: argparse.Namespace) -> int:
         discounted.append(disc)
     eval_s = time.perf_counter() - start
     points = np.asarray(discounted, dtype=np.float64)
-    metrics = score(preferences, points, ref)
-    front = points[np.asarray(metrics["on_front"])]
+    metrics, on_front = score(preferences, points, ref)
+    front = points[on_front]
     metrics["hypervolume_morl_baselines"] = float(mb_hypervolume(ref, list(front)))
     metrics["expected_utility_morl_baselines"] = float(mb_expected_utility(list(front), list(preferences)))
     result = {
         "algo": args.algo, "env": args.env, "steps": args.steps, "seed": args.seed, "episodes": args.episodes,
         "gamma": float(agent.gamma), "reference_point": ref.tolist(), "train_s": train_s, "eval_s": eval_s,
-        "points": [{"preference": w.tolist(), "discounted_objectives": d.tolist(), "objectives": r.tolist()}
-                   for w, d, r in zip(preferences, points, np.asarray(returns, dtype=np.float64))],
-        "metrics": {k: v for k, v in metrics.items() if k != "on_front"},
+        "points": [{"preference": w.tolist(), "discounted_objectives": d.tolist(), "objectives": r.tolist(),
+                    "on_front": bool(f)}
+                   for w, d, r, f in zip(preferences, points, np.asarray(returns, dtype=np.float64), on_front)],
+        "metrics": metrics,
         "verdict": f"{args.algo} on {args.env}: HV {metrics['hypervolume']:.0f}, front {metrics['front_size']}/"
                    f"{len(preferences)} points, {train_s:.0f} s of training",
     }
