@@ -41,9 +41,11 @@ def test_capql_is_trained_and_scored_on_the_grid(tmp_path, capsys):
 
 
 @pytest.mark.skipif(not HAVE_MORL_BASELINES, reason="needs the morl-baselines extra (else the package is missing)")
-def test_an_unknown_env_is_refused():
+def test_an_unknown_or_unsuitable_env_is_refused():
     with pytest.raises(SystemExit, match="not a registered MO-Gymnasium env"):
         main(["bench", "morl-baselines", "--env", "mo-nothing-v0", "--steps", "10"])
+    with pytest.raises(SystemExit, match="Box actions"):  # discrete actions: CAPQL is for continuous control
+        main(["bench", "morl-baselines", "--env", "deep-sea-treasure-v0", "--steps", "10"])
 
 
 def test_score_matches_a_brute_force_front():

@@ -79,12 +79,16 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.io import atomic_write_text
 
     CAPQL, policy_evaluation_mo, mb_hypervolume, mb_expected_utility = _import_morl_baselines()
+    import gymnasium
     import mo_gymnasium
 
     try:
         env, eval_env = mo_gymnasium.make(args.env), mo_gymnasium.make(args.env)
     except Exception as exc:  # gymnasium's NameNotFound / NamespaceNotFound / ...
         raise SystemExit(f"bench morl-baselines: {args.env!r} is not a registered MO-Gymnasium env ({exc})") from exc
+    if getattr(env.unwrapped, "reward_space", None) is None or not isinstance(env.action_space, gymnasium.spaces.Box):
+        raise SystemExit(f"bench morl-baselines: {args.env} needs a vector reward (reward_space) and Box actions "
+                         f"for CAPQL")
     num_objectives = int(env.unwrapped.reward_space.shape[0])
     ref = reference_point(f"mo-gymnasium:{args.env}", num_objectives)
     if ref is None:
