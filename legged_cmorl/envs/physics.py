@@ -108,13 +108,7 @@ class BatchPhysics(HeldFootContacts):
         self._time = self.batch.bind("time")
         self._sensordata = self.batch.bind("sensordata")  # refreshed by every call
         self._warning = self.batch.warning  # [B, mjNWARNING, (lastinfo, number)]
-        nfoot, nterm = len(robot.foot_geoms), len(robot.termination_bodies)
-        self._foot = slice(foot_adr, foot_adr + nfoot)
-        self._term = slice(term_adr, term_adr + nterm)
-        dof = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
-        act = np.array([model.actuator(a).id for a in robot.actuator_names])
-        self._dof = _as_slice(dof)
-        self._act = _as_slice(act)
+        self._foot, self._term, self._dof, self._act = robot_slices(model, robot, foot_adr, term_adr)
         self._out: dict | None = None  # reused record buffers
         # After load_state_dict: the saved foot contacts, per env, until that env's next call (see foot_contacts_now).
         self._held_contacts: np.ndarray | None = None
@@ -282,6 +276,17 @@ def check_array(value: Any, where: str, shape: tuple[int, ...], dtype: Any) -> n
     if not np.issubdtype(arr.dtype, dtype):
         raise ValueError(f"{where}: expected {getattr(dtype, '__name__', str(dtype))} values, got {arr.dtype}")
     return arr
+
+
+def robot_slices(model: mujoco.MjModel, robot: RobotSpec, foot_adr: int, term_adr: int
+                 ) -> tuple[slice, slice, slice | np.ndarray, slice | np.ndarray]:
+    """Where the robot's parts sit in a step's arrays, for either backend: (foot sensors, termination sensors) in
+    sensordata, (joint dofs in qvel, actuators in ctrl / actuator_force), as slices where contiguous."""
+    foot = slice(foot_adr, foot_adr + len(robot.foot_geoms))
+    term = slice(term_adr, term_adr + len(robot.termination_bodies))
+    dof = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
+    act = np.array([model.actuator(a).id for a in robot.actuator_names])
+    return foot, term, _as_slice(dof), _as_slice(act)
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:

@@ -27,10 +27,10 @@ from legged_cmorl.envs.physics import (
     MAX_ABS_QVEL,
     HeldFootContacts,
     StepResult,
-    _as_slice,
     _has_key,
     check_array,
     check_keys,
+    robot_slices,
 )
 from legged_cmorl.envs.terms import joint_power
 from legged_cmorl.robots.spec import RobotSpec
@@ -87,13 +87,7 @@ class WarpBatchPhysics(HeldFootContacts):
         self._sensordata = np.zeros((num_envs, model.nsensordata))  # of the last call, per env
         self._overflow = np.zeros(num_envs, dtype=np.int64)
         self._unstable_bits = _unstable_mask()
-        nfoot, nterm = len(robot.foot_geoms), len(robot.termination_bodies)
-        self._foot = slice(foot_adr, foot_adr + nfoot)
-        self._term = slice(term_adr, term_adr + nterm)
-        dof = np.array([model.jnt_dofadr[model.joint(j).id] for j in robot.joint_names])
-        act = np.array([model.actuator(a).id for a in robot.actuator_names])
-        self._dof = _as_slice(dof)
-        self._act = _as_slice(act)
+        self._foot, self._term, self._dof, self._act = robot_slices(model, robot, foot_adr, term_adr)
         self._held_contacts: np.ndarray | None = None
         self._held: np.ndarray | None = None
         self.home_key = model.key("home").id if _has_key(model, "home") else -1
