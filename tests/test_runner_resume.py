@@ -13,7 +13,7 @@ from analytic_env import AnalyticEnv
 
 from legged_cmorl.checkpoint import CheckpointError, load_checkpoint
 from legged_cmorl.policy import load_policy
-from legged_cmorl.runner.config import TrainConfig, apply_overrides
+from legged_cmorl.runner.config import TrainConfig, apply_overrides, scheduled_thresholds
 from legged_cmorl.runner.logger import read_metrics
 from legged_cmorl.runner.session import RunDirError, Session
 
@@ -227,6 +227,45 @@ def test_warmup_defaults_to_the_first_objectives_corner(tmp_path):
     with pytest.raises(ValueError, match="comoga.warmup_preferences.*simplex"):
         Session.new(config, tmp_path / "other", env_factory=analytic_factory())
     assert not (tmp_path / "other").exists()
+
+
+def test_scheduled_thresholds_hold_the_warmup_value_then_ramp_to_the_trained_one():
+    trained = np.array([0.32, 0.02])
+    names = ["foot_contact", "balance"]
+    got = [scheduled_thresholds(trained, names, {"foot_contact": 1.0}, 3, 3, i)[0] for i in range(8)]
+    # 3 warm-up iterations at 1.0, then 1.0 - (0.68 / 4) per iteration, the trained 0.32 from iteration 6 on
+    np.testing.assert_allclose(got, [1.0, 1.0, 1.0, 0.83, 0.66, 0.49, 0.32, 0.32], atol=1e-12)
+    assert all(scheduled_thresholds(trained, names, {"foot_contact": 1.0}, 3, 3, i)[1] == 0.02 for i in range(8))
+    assert scheduled_thresholds(trained, names, {"foot_contact": 1.0}, 3, 0, 3) is trained  # no ramp: a step
+    assert scheduled_thresholds(trained, names, {}, 3, 3, 0) is trained
+    with pytest.raises(ValueError, match=r"comoga.warmup_thresholds: unknown constraint\(s\) \['gait'\]"):
+        scheduled_thresholds(trained, names, {"gait": 1.0}, 3, 3, 0)
+
+
+def test_warmup_thresholds_are_enforced_logged_and_resumed_exactly(tmp_path):
+    def config(iterations):
+        c = small_config(iterations)
+        apply_overrides(c, ["comoga.warmup_iterations=2", 'comoga.warmup_thresholds={"height": 0.9}',
+                            "comoga.threshold_anneal_iterations=2", "comoga.cost_margin=0.2"])
+        return c
+
+    full = Session.new(config(5), tmp_path / "full", env_factory=analytic_factory())
+    full.run(progress=False)
+    enforced = [row["thresholds_enforced/height"] for row in read_metrics(tmp_path / "full")]
+    trained = 0.5 * 0.8  # the analytic env's d = 0.5, less the 20 % margin
+    expected = [0.9, 0.9, 0.9 + (trained - 0.9) / 3, 0.9 + 2 * (trained - 0.9) / 3, trained]
+    np.testing.assert_allclose(enforced, expected, rtol=1e-6)
+    Session.new(config(3), tmp_path / "part", env_factory=analytic_factory()).run(progress=False)
+    resumed = Session.resume(tmp_path / "part", iterations=5, env_factory=analytic_factory())  # mid-ramp
+    resumed.run(progress=False)
+    assert _numbers(read_metrics(tmp_path / "full")) == _numbers(read_metrics(tmp_path / "part"))
+    config_bad = config(1)
+    apply_overrides(config_bad, ['comoga.warmup_thresholds={"gait": 0.9}'])
+    with pytest.raises(ValueError, match="unknown constraint"):
+        Session.new(config_bad, tmp_path / "bad", env_factory=analytic_factory())
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(ValueError, match="comoga.warmup_thresholds: expected constraint name -> a per-step"):
+        apply_overrides(config(1), ['comoga.warmup_thresholds={"height": -1}'])
 
 
 def _killed_mid_write(target) -> str:

@@ -4,6 +4,7 @@ behind the defaults. Defaults are sized for 512 envs on two CPU cores."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from legged_cmorl.settings import Check
@@ -34,6 +35,11 @@ class ComogaConfig:
     # objective before the energy-leaning preferences, whose nearest optimum is standing still, pull on it
     warmup_iterations: int = 150
     warmup_preferences: list[list[float]] = field(default_factory=list)
+    # constraint name -> per-step threshold enforced during the warm-up instead of d (1 - cost_margin); after it
+    # the threshold moves linearly to d (1 - cost_margin) over threshold_anneal_iterations: a curriculum for a
+    # constraint the policy can only meet once it moves (empty: every constraint at d (1 - cost_margin) throughout)
+    warmup_thresholds: dict[str, float] = field(default_factory=dict)
+    threshold_anneal_iterations: int = 0
     # local region 1/2 dtheta^T H dtheta <= max_kl, with the true-KL check below
     max_kl: float = 0.1
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
@@ -87,6 +93,11 @@ def comoga_checks(c: ComogaConfig, num_envs: int) -> list[Check]:
         (c.max_kl > 0, "comoga.max_kl", "a number > 0", c.max_kl),
         (c.kl_backtrack_ratio >= 1, "comoga.kl_backtrack_ratio", "a number >= 1", c.kl_backtrack_ratio),
         (c.warmup_iterations >= 0, "comoga.warmup_iterations", "an integer >= 0", c.warmup_iterations),
+        (all(not isinstance(d, bool) and isinstance(d, (int, float)) and math.isfinite(d) and d >= 0
+             for d in c.warmup_thresholds.values()), "comoga.warmup_thresholds",
+         "constraint name -> a per-step threshold >= 0", c.warmup_thresholds),
+        (c.threshold_anneal_iterations >= 0, "comoga.threshold_anneal_iterations", "an integer >= 0",
+         c.threshold_anneal_iterations),
         (c.kl_backtrack_steps >= 0, "comoga.kl_backtrack_steps", "an integer >= 0", c.kl_backtrack_steps),
         (c.cg_iters >= 1, "comoga.cg_iters", "an integer >= 1", c.cg_iters),
         (c.damping >= 0, "comoga.damping", "a number >= 0", c.damping),

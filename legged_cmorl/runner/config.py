@@ -9,6 +9,7 @@ with the one grammar of `legged_cmorl.settings`.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,8 @@ from legged_cmorl.settings import (
 )
 
 __all__ = ["ConfigError", "PpoLagConfig", "RunConfig", "TrainConfig", "apply_overrides", "changed_settings",
-           "config_from_dict", "default_config_type", "load_config_file", "override_key", "training_thresholds"]
+           "config_from_dict", "default_config_type", "load_config_file", "override_key", "scheduled_thresholds",
+           "training_thresholds"]
 
 
 @dataclass
@@ -224,6 +226,25 @@ def changed_settings(config: dict[str, Any]) -> list[str]:
 def training_thresholds(thresholds: Any, cost_margin: float) -> np.ndarray:
     """The per-step thresholds a trainer enforces: d * (1 - cost_margin) (the `cost_margin` fields)."""
     return np.asarray(thresholds, dtype=np.float64) * (1.0 - float(cost_margin))
+
+
+def scheduled_thresholds(trained: np.ndarray, names: Sequence[str], warmup: dict[str, float],
+                         warmup_iterations: int, anneal_iterations: int, iteration: int) -> np.ndarray:
+    """The thresholds enforced at `iteration` (0-based) under `comoga.warmup_thresholds`: warmup[name] in place of
+    trained[k] for the first warmup_iterations, then a straight line to trained[k], reached after
+    anneal_iterations more; `trained` (d (1 - cost_margin), [M]) itself from then on."""
+    unknown = sorted(set(warmup) - set(names))
+    if unknown:
+        raise ValueError(f"comoga.warmup_thresholds: unknown constraint(s) {unknown}; this task's: {list(names)}")
+    done = iteration - warmup_iterations  # iterations since the warm-up ended
+    if not warmup or done >= anneal_iterations:
+        return trained
+    share = 0.0 if done < 0 else (done + 1) / (anneal_iterations + 1)  # of the way from warmup[name] to trained
+    out = np.array(trained, dtype=np.float64)
+    for k, name in enumerate(names):
+        if name in warmup:
+            out[k] = warmup[name] + share * (trained[k] - warmup[name])
+    return out
 
 
 def make_config(items: list[str]) -> TrainConfig | PpoLagConfig:

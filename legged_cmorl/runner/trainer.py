@@ -26,7 +26,7 @@ from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CheckpointError, make_payload
 from legged_cmorl.policy import validate_preference
-from legged_cmorl.runner.config import TrainConfig, training_thresholds
+from legged_cmorl.runner.config import TrainConfig, scheduled_thresholds, training_thresholds
 
 # The parts of the trainer's state that differ between data-parallel ranks (each rank's envs and their episodes)
 RANK_LOCAL_STATE = ("env_state", "obs", "episode_length", "episode_objectives", "recent_lengths", "recent_returns")
@@ -88,8 +88,8 @@ class Trainer:
         self.np_rng = np.random.default_rng(run.seed + 2)
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
-        self.updater = ComogaUpdater(self.actor, self.critic, c,
-                                     training_thresholds(env.constraint_thresholds, c.cost_margin), self.generator,
+        self.trained_thresholds = training_thresholds(env.constraint_thresholds, c.cost_margin)
+        self.updater = ComogaUpdater(self.actor, self.critic, c, self._thresholds_at(0), self.generator,
                                      aggregate_fn, floor, run.algo, self.reducer)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints, self.device)
@@ -174,6 +174,12 @@ class Trainer:
             raise ValueError(f"{key}: {exc} (objectives: {list(self.env.objective_names)})") from exc
         return prefs[np.arange(len(self.slices)) % len(prefs)]
 
+    def _thresholds_at(self, iteration: int) -> np.ndarray:
+        """The per-step thresholds the update enforces at `iteration` (`comoga.warmup_thresholds`)."""
+        c = self.config.comoga
+        return scheduled_thresholds(self.trained_thresholds, list(self.env.constraint_names), c.warmup_thresholds,
+                                    c.warmup_iterations, c.threshold_anneal_iterations, iteration)
+
     # ---------------------------------------------------------------- one iteration
     def train_iteration(self) -> dict[str, float]:
         c, run = self.config.comoga, self.config.run
@@ -185,6 +191,9 @@ class Trainer:
         else:
             preferences = sample_preferences(self.np_rng, len(self.slices), self.num_objectives,
                                              c.preference_sampling, c.dirichlet_alpha)
+        if c.warmup_thresholds:
+            thresholds = np.asarray(self._thresholds_at(self.iteration), dtype=np.float32)
+            self.updater.thresholds = torch.as_tensor(thresholds).to(self.device)
         rollout, stats = self.collect(preferences)
         t_rollout = time.perf_counter() - t_start
         result = self.updater.update(rollout, torch.as_tensor(preferences).to(self.device), self.slices)
