@@ -44,7 +44,7 @@ def test_every_default_names_a_task_and_a_setting_some_method_has() -> None:
 
 def test_each_task_trains_its_recipe() -> None:
     biped = build_config(_train_args("--task", "biped"))
-    assert (biped.run.iterations, biped.comoga.warmup_iterations, biped.comoga.cost_margin) == (500, 300, 0.2)
+    assert (biped.run.iterations, biped.comoga.warmup_iterations, biped.comoga.cost_margin) == (500, 300, 0.5)
     quadruped, plain = build_config(_train_args()), TrainConfig()
     assert quadruped.run.iterations == 700  # its recipe's only item
     quadruped.run.iterations = plain.run.iterations
@@ -64,8 +64,8 @@ def test_flags_and_set_items_win_over_the_task_defaults() -> None:
 
 def test_ppo_lag_takes_the_defaults_it_has_a_field_for() -> None:
     config = ppo_lag_config("biped")
-    assert (config.run.iterations, config.ppo_lag.cost_margin) == (500, 0.2)  # no warm-up field: not applied
-    assert task_default_items(PpoLagConfig(), "biped") == ["run.iterations=500", "ppo_lag.cost_margin=0.2"]
+    assert (config.run.iterations, config.ppo_lag.cost_margin) == (500, 0.5)  # no warm-up field: not applied
+    assert task_default_items(PpoLagConfig(), "biped") == ["run.iterations=500", "ppo_lag.cost_margin=0.5"]
     assert ppo_lag_config("biped", iterations=3, overrides=["cost_margin=0.3"]).ppo_lag.cost_margin == 0.3
     quadruped = ppo_lag_config("quadruped")
     assert quadruped.run.iterations == 700
@@ -76,8 +76,8 @@ def test_ppo_lag_takes_the_defaults_it_has_a_field_for() -> None:
 
 def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
     assert (default_iterations("quadruped"), default_iterations("biped")) == (700, 500)
-    assert expected_changes("ls", [], "biped") == {"comoga.cost_margin=0.2", "comoga.warmup_iterations=300"}
-    assert expected_changes("ppo-lag", [], "biped") == {"ppo_lag.cost_margin=0.2"}
+    assert expected_changes("ls", [], "biped") == {"comoga.cost_margin=0.5", "comoga.warmup_iterations=300"}
+    assert expected_changes("ppo-lag", [], "biped") == {"ppo_lag.cost_margin=0.5"}
     assert expected_changes("ls", [], "quadruped") == set()
     # a --set on top of the recipe, and one restating it, validate against the task's configs
     assert method_settings(["ls", "ppo-lag"], ["cost_margin=0.3"], "biped") == {"ls": ["cost_margin=0.3"],
@@ -105,4 +105,4 @@ def test_bench_learn_table_names_the_task_defaults() -> None:
            "horizon_s": 10.0}, "methods": {"ls": {**summarise([]), "runs": []}}, "settings": {"ls": []},
            "task_defaults": task_defaults("biped")}
     assert ("Settings: every method at its defaults and the biped's own (iterations=500, warmup_iterations=300, "
-            "cost_margin=0.2).") in markdown_table(doc)
+            "cost_margin=0.5).") in markdown_table(doc)

@@ -123,9 +123,10 @@ TASKS: dict[str, TaskSpec] = _table(
                                stand_fraction=0.1, resample_s=5.0),
         # Falls are absorbing, so the biped's balance and height estimates start far above their budgets and its
         # first ~100 iterations are recovery steps: the preference-conditioned phase has to begin after it walks
-        # (a 300-iteration warm-up of 500). Training against 0.8 d (cost_margin 0.2) leaves the deterministic
-        # policy, which evaluation judges against d, room under every threshold.
-        training={"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.2},
+        # (a 300-iteration warm-up of 500). Training against half of every threshold (cost_margin 0.5) holds the
+        # feet to the gait clock closely (foot contact 0.2 rather than 0.32): with the looser 0.8 d the biped
+        # met the clock by marching in place and did not walk (docs/results.md, "The biped: what holds it back").
+        training={"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.5},
     ),
 )
 
