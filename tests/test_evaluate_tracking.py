@@ -64,15 +64,25 @@ def test_rows_match_single_env_rollouts_measured_by_hand():
         env.reset()
         env.set_commands(np.asarray(doc["commands"][c]["command"]))
         obs = env.observe()
-        vel, power = [], []
+        vel, power, costs, contacts = [], [], [], [env.foot_contacts[0].copy()]
         for t in range(doc["horizon_steps"]):
-            obs, _, _, terminated, _, info = env.step(_steering_policy(obs, preferences[p:p + 1]))
+            obs, _, cost, terminated, _, info = env.step(_steering_policy(obs, preferences[p:p + 1]))
             assert not terminated.any()
+            contacts.append(env.foot_contacts[0].copy())
             if t >= doc["settle_steps"]:
                 lin = terms.base_lin_vel(env.qpos, env.qvel)[0]
                 vel.append([lin[0], lin[1], env.qvel[0, 5]])
                 power.append(float(info["power"][0]))
+                costs.append(cost[0])
         row = doc["points"][p]["commands"][c]
+        np.testing.assert_allclose(row["costs"], np.mean(costs, axis=0), rtol=1e-6, atol=1e-9)
+        # gait: contacts after each step of the window; a touchdown is a foot down that was up a step before
+        window = np.array(contacts[doc["settle_steps"] + 1:])
+        before = np.array(contacts[doc["settle_steps"]:-1])
+        np.testing.assert_allclose(row["gait"]["stance_share"], window.mean(axis=0), rtol=1e-12)
+        assert row["gait"]["all_feet_down"] == pytest.approx(window.all(axis=1).mean(), rel=1e-12)
+        touchdowns = (window & ~before).sum() / window.shape[1]
+        assert row["gait"]["touchdown_hz"] == pytest.approx(touchdowns / (len(window) * doc["control_dt"]))
         np.testing.assert_allclose(row["achieved"], np.mean(vel, axis=0), rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(row["error"], np.abs(np.mean(vel, axis=0) - row["command"]), atol=1e-7)
         assert row["power_w"] == pytest.approx(np.mean(power), rel=1e-9)
@@ -84,6 +94,11 @@ def test_rows_match_single_env_rollouts_measured_by_hand():
                               config)
     for row in still["points"][0]["commands"]:
         np.testing.assert_allclose(row["error"], np.abs(row["command"]), atol=0.03)
+        # it stands on all four feet and never steps: the gait reference's swing phases are all foot-contact cost
+        assert row["gait"] == {"stance_share": [1.0] * 4, "all_feet_down": 1.0, "touchdown_hz": 0.0}
+        assert row["costs"][0] == pytest.approx(0.0 if row["name"] == "stand" else 0.5, abs=0.02)
+    assert still["constraints"] == {"names": ["foot_contact", "balance", "height"],
+                                    "thresholds": pytest.approx([0.4, 0.025, 0.025])}
     assert still["points"][0]["max_lin_error"] == pytest.approx(1.5, abs=0.03)
     assert "forward 0.50->" in format_tracking_summary(still)
 

@@ -5,6 +5,11 @@ walk for `horizon_s` with the command frozen. After `settle_s` the base-frame ve
 power and the fall count are averaged per episode. Reported per (w, command): achieved velocity, per-axis error
 |achieved - command|, share of robots that fell, mean mechanical power sum_j |tau_j qdot_j| (W) and the cost of
 transport CoT = power / (m g |v_xy|) at the achieved planar speed (walking commands with a planar part only).
+Beside them, what the velocity alone cannot show: each constraint's mean cost per step over the same window (the
+task's constraints hold on its command mix; one command may cost more than the threshold) and the gait the robot
+walks with: each foot's stance share, the share of steps with every foot down (near 1: shuffling or marching in
+place) and touchdowns per foot and second (the gait reference's own rate is 1 / period; many more: feet that
+vibrate on the ground instead of stepping).
 
 A robot that falls is reset by the env and would go on walking: from its fall on, its steps are left out of the
 velocity and power means, and the fall is counted. A robot that falls before the measurement window has no
@@ -104,6 +109,9 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
     probe = make_env(num_envs=1, seed=config.seed, **overrides)
     rows = task_tracking_commands(probe)
     mass = probe.robot_mass
+    constraints = {"names": list(probe.constraint_names),
+                   "thresholds": [float(d) for d in probe.constraint_thresholds]}
+    gait_period_s = float(probe.robot.gait.period_s)
     if preferences.ndim != 2 or preferences.shape[1] != probe.num_objectives:
         raise ValueError(f"preferences: expected [P, {probe.num_objectives}], got shape {preferences.shape}")
     dt = float(probe.control_dt)
@@ -124,7 +132,8 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
         parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, horizon, settle))
     stats = {key: np.concatenate([p[key] for p in parts]).reshape(P, C, R, *parts[0][key].shape[1:])
              for key in parts[0]}
-    return _document(preferences, rows, commands, stats, mass, config, dt, horizon, settle)
+    return _document(preferences, rows, commands, stats, mass, constraints, gait_period_s, config, dt, horizon,
+                     settle)
 
 
 def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.ndarray, horizon: int,
@@ -137,27 +146,43 @@ def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.nda
     obs = env.observe()
     alive = np.ones(B, dtype=bool)
     vel_sum, power_sum, counted = np.zeros((B, 3)), np.zeros(B), np.zeros(B)
+    cost_sum = np.zeros((B, env.num_constraints))
+    down = np.asarray(env.foot_contacts, dtype=bool)
+    stance_sum, feet_down_sum, touchdowns = np.zeros(down.shape), np.zeros(B), np.zeros(down.shape)
     for t in range(horizon):
-        obs, _obj, _cost, terminated, _trunc, info = env.step(np.asarray(policy(obs, w), dtype=np.float32))
+        obs, _obj, cost, terminated, _trunc, info = env.step(np.asarray(policy(obs, w), dtype=np.float32))
         alive &= ~np.asarray(terminated, dtype=bool)
+        was_down, down = down, np.asarray(env.foot_contacts, dtype=bool)
         if t >= settle:
             # velocities of the state the step ended in; a robot that fell this step is already reset: skip it
             lin, ang = base_lin_vel(env.qpos, env.qvel), base_ang_vel(env.qvel)
             vel_sum[alive] += np.stack([lin[:, 0], lin[:, 1], ang[:, 2]], axis=1)[alive]
             power_sum[alive] += np.asarray(info["power"], dtype=np.float64)[alive]
+            cost_sum[alive] += np.asarray(cost, dtype=np.float64)[alive]
+            stance_sum[alive] += down[alive]
+            feet_down_sum[alive] += down.all(axis=1)[alive]
+            touchdowns[alive] += (down & ~was_down)[alive]
             counted += alive
     with np.errstate(invalid="ignore", divide="ignore"):
-        return {"velocity": vel_sum / counted[:, None], "power": power_sum / counted, "fell": ~alive}
+        return {"velocity": vel_sum / counted[:, None], "power": power_sum / counted, "fell": ~alive,
+                "costs": cost_sum / counted[:, None], "stance": stance_sum / counted[:, None],
+                "all_feet_down": feet_down_sum / counted,
+                "touchdown_hz": touchdowns.mean(axis=1) / (counted * float(env.control_dt))}
 
 
 def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: dict[str, np.ndarray], mass: float,
-              config: TrackingConfig, dt: float, horizon: int, settle: int) -> dict[str, Any]:
+              constraints: dict[str, list], gait_period_s: float, config: TrackingConfig, dt: float, horizon: int,
+              settle: int) -> dict[str, Any]:
     velocity, power, fell = stats["velocity"], stats["power"], stats["fell"]  # [P, C, R, 3], [P, C, R], [P, C, R]
     with warnings.catch_warnings():
         # a command whose every robot fell before the window has no velocity: NaN, never a pass
         warnings.simplefilter("ignore", RuntimeWarning)
         mean_v, mean_p = np.nanmean(velocity, axis=2), np.nanmean(power, axis=2)
-    all_down = ~np.isfinite(mean_p)
+        # per (p, c): [M] costs, [F] stance shares, every-foot-down share, touchdowns per foot and second
+        costs, stance = np.nanmean(stats["costs"], axis=2), np.nanmean(stats["stance"], axis=2)
+        feet_down = np.nanmean(stats["all_feet_down"], axis=2)
+        touchdown_hz = np.nanmean(stats["touchdown_hz"], axis=2)
+    none_measured = ~np.isfinite(mean_p)  # every robot of the command fell before the window
     error = np.abs(mean_v - commands[None])
     speed = np.hypot(mean_v[..., 0], mean_v[..., 1])
     planar = np.hypot(commands[:, 0], commands[:, 1]) > 0
@@ -170,9 +195,11 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
             cmds.append({
                 "name": name, "command": list(cmd), "achieved": _floats(mean_v[p, c]),
                 "error": _floats(error[p, c]), "fell": float(fell[p, c].mean()), "power_w": _float(mean_p[p, c]),
-                "cot": _float(cot[p, c]),
+                "cot": _float(cot[p, c]), "costs": _floats(costs[p, c]),
+                "gait": {"stance_share": _floats(stance[p, c]), "all_feet_down": _float(feet_down[p, c]),
+                         "touchdown_hz": _float(touchdown_hz[p, c])},
             })
-        walking = planar & ~all_down[p]
+        walking = planar & ~none_measured[p]
         points.append({
             "preference": [float(x) for x in w], "commands": cmds,
             "max_lin_error": _float(np.max(error[p, :, :2])) if np.isfinite(error[p, :, :2]).all() else None,
@@ -181,9 +208,10 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
             "mean_power_w": _float(np.mean(mean_p[p, walking])) if walking.any() else None,
         })
     return {
-        "format": "legged-cmorl-tracking/1", "config": asdict(config), "control_dt": dt, "horizon_steps": horizon,
-        "settle_steps": settle, "robot_mass_kg": mass, "commands": [{"name": n, "command": list(c)} for n, c in rows],
-        "points": points,
+        "format": "legged-cmorl-tracking/2", "config": asdict(config), "control_dt": dt, "horizon_steps": horizon,
+        "settle_steps": settle, "robot_mass_kg": mass, "constraints": constraints,
+        "gait_period_s": gait_period_s,
+        "commands": [{"name": n, "command": list(c)} for n, c in rows], "points": points,
     }
 
 
@@ -229,9 +257,11 @@ def tracking_summary(doc: dict[str, Any], min_forward: float = 0.5) -> dict[str,
 
 
 def format_tracking(doc: dict[str, Any]) -> str:
-    """A table a person reads at a glance: per preference, the achieved (vx, vy, yaw) of every command."""
+    """A table a person reads at a glance: per preference, the achieved (vx, vy, yaw) of every command, its power
+    and CoT, the share of steps with every foot down, touchdowns per foot and second, and each constraint's cost."""
     names = [c["name"] for c in doc["commands"]]
-    lines = []
+    cost_names = doc["constraints"]["names"]
+    lines = ["costs: " + ", ".join(f"{n} (d = {d:g})" for n, d in zip(cost_names, doc["constraints"]["thresholds"]))]
     for point in doc["points"]:
         w = ", ".join(f"{x:.2f}" for x in point["preference"])
         err = point["max_lin_error"]
@@ -242,13 +272,18 @@ def format_tracking(doc: dict[str, Any]) -> str:
         for name, row in zip(names, point["commands"]):
             got = ", ".join(_fmt(v) for v in row["achieved"])
             cmd = ", ".join(f"{v:.2f}" for v in row["command"])
+            gait = row["gait"]
+            down = "-" if gait["all_feet_down"] is None else f"{gait['all_feet_down']:.0%}"
+            costs = " ".join(_fmt(c) for c in row["costs"])
             lines.append(f"    {name:<28} cmd ({cmd})  got ({got})  fell {row['fell']:.0%}  "
-                         f"P {_fmt(row['power_w'], '.0f')} W  CoT {_fmt(row['cot'])}")
+                         f"P {_fmt(row['power_w'], '.0f')} W  CoT {_fmt(row['cot'])}  all feet down {down}  "
+                         f"touchdowns {_fmt(gait['touchdown_hz'], '.1f')} Hz  costs {costs}")
     return "\n".join(lines)
 
 
 def format_tracking_summary(doc: dict[str, Any]) -> str:
-    """One line per preference: worst errors, falls, the forward commands' achieved speed, walking power."""
+    """One line per preference: worst errors, falls, the forward commands' achieved speed, walking power, CoT and
+    touchdowns per foot and second."""
     forward = forward_rows(doc)
     lines = []
     for point in doc["points"]:
@@ -256,9 +291,10 @@ def format_tracking_summary(doc: dict[str, Any]) -> str:
         speeds = " ".join(f"{point['commands'][i]['command'][0]:.2f}->{_fmt(point['commands'][i]['achieved'][0])}"
                           for i in forward)
         cot = [point["commands"][i]["cot"] for i in forward]
+        steps = " ".join(_fmt(point["commands"][i]["gait"]["touchdown_hz"], ".1f") for i in forward)
         lines.append(f"w = ({w})  max error {_fmt(point['max_lin_error'])} m/s {_fmt(point['max_yaw_error'])} rad/s"
                      f"  fell {point['fell']:.0%}  forward {speeds}  power {_fmt(point['mean_power_w'], '.0f')} W"
-                     f"  CoT {' '.join(_fmt(c) for c in cot)}")
+                     f"  CoT {' '.join(_fmt(c) for c in cot)}  touchdowns {steps} Hz")
     return "\n".join(lines)
 
 

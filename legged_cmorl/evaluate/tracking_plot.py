@@ -2,8 +2,9 @@
 
 Panels: forward/backward speed (vx) on the commands that move only along x, lateral speed (vy) on the lateral
 commands, yaw rate on the turning-in-place commands, each against the identity line (perfect tracking); then the
-mean joint power and the cost of transport on the forward commands. One colour per preference, from the first
-objective's end (dark) to the last's (light).
+mean joint power, the cost of transport and the touchdowns per foot and second (against the gait reference's
+1 / period) on the forward commands. One colour per preference, from the first objective's end (dark) to the
+last's (light).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def plot_tracking(doc: dict[str, Any], path: str | os.PathLike) -> None:
     commands = np.array([c["command"] for c in doc["commands"]], dtype=np.float64)
     points = doc["points"]
     colours = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(points), 2)))
-    fig, axes = plt.subplots(1, 5, figsize=(19, 3.9))
+    fig, axes = plt.subplots(1, 6, figsize=(22.5, 3.9))
     for ax, (title, axis, selects) in zip(axes, _PANELS):
         rows = [i for i, c in enumerate(commands) if selects(c)]
         wanted = commands[rows, axis] if rows else np.zeros(0)
@@ -51,12 +52,21 @@ def plot_tracking(doc: dict[str, Any], path: str | os.PathLike) -> None:
         ax.grid(alpha=0.3)
     forward = forward_rows(doc)
     speeds = commands[forward, 0]
-    for ax, key, label in ((axes[3], "power_w", "mean joint power (W)"), (axes[4], "cot", "cost of transport")):
+    panels = ((axes[3], lambda row: row["power_w"], "mean joint power (W)"),
+              (axes[4], lambda row: row["cot"], "cost of transport"),
+              (axes[5], lambda row: row["gait"]["touchdown_hz"], "touchdowns per foot (Hz)"))
+    for ax, value, label in panels:
         for point, colour in zip(points, colours):
-            ax.plot(speeds, [_value(point["commands"][i][key]) for i in forward], "-o", color=colour, ms=4, lw=1.2)
+            ax.plot(speeds, [_value(value(point["commands"][i])) for i in forward], "-o", color=colour, ms=4,
+                    lw=1.2)
         ax.set(title=f"{label.split(' (')[0]}, forward", xlabel="commanded vx (m/s)", ylabel=label)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
+    reference = 1.0 / doc["gait_period_s"]
+    axes[5].axhline(reference, color="0.6", lw=1, ls="--")
+    axes[5].annotate("gait reference", (0.02, reference), xycoords=("axes fraction", "data"), xytext=(0, 3),
+                     textcoords="offset points", fontsize=8, color="0.4")
+    axes[5].set_ylim(0, max(2.0 * reference, axes[5].get_ylim()[1]))
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, title="preference w")
     randomized = " (domain randomisation and pushes)" if doc["config"].get("randomize") else ""
