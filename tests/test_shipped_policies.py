@@ -79,3 +79,8 @@ def test_shipped_policy_still_walks_as_its_tracking_evaluation_records(task):
         for i in forward:
             np.testing.assert_allclose(new["commands"][i]["achieved"], old["commands"][i]["achieved"], atol=1e-6)
             assert new["commands"][i]["fell"] == old["commands"][i]["fell"]
+            np.testing.assert_allclose(new["commands"][i]["costs"], old["commands"][i]["costs"], atol=1e-6)
+            np.testing.assert_allclose(new["commands"][i]["gait"]["stance_share"],
+                                       old["commands"][i]["gait"]["stance_share"], atol=1e-9)
+            for key in ("all_feet_down", "touchdown_hz"):
+                assert new["commands"][i]["gait"][key] == pytest.approx(old["commands"][i]["gait"][key], abs=1e-9)
