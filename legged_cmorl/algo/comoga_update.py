@@ -185,7 +185,7 @@ class ComogaUpdater:
         self.actor, self.critic = actor, critic
         self.config = config
         self.device = actor.log_std.device  # the learner's device: the networks', every buffer's here
-        self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32)).to(self.device)
+        self.set_thresholds(thresholds)
         num_objectives = actor.num_objectives
         floor = np.zeros(num_objectives) if objective_floor is None else np.asarray(objective_floor, np.float64)
         scale = 1.0 / (1.0 - config.gamma)
@@ -202,6 +202,10 @@ class ComogaUpdater:
         self.value_scale = ValueScale(num_objectives + len(self.thresholds), device=self.device)
         self.actor_optimizer = torch.optim.Adam(flat_params(actor), lr=config.distill_lr)
         self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
+
+    def set_thresholds(self, thresholds: np.ndarray) -> None:
+        """The per-step thresholds [M] every later update enforces (a schedule may move them between updates)."""
+        self.thresholds = torch.as_tensor(np.asarray(thresholds, dtype=np.float32)).to(self.device)
 
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict[str, Any]:

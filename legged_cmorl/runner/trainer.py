@@ -192,8 +192,7 @@ class Trainer:
             preferences = sample_preferences(self.np_rng, len(self.slices), self.num_objectives,
                                              c.preference_sampling, c.dirichlet_alpha)
         if c.warmup_thresholds:
-            thresholds = np.asarray(self._thresholds_at(self.iteration), dtype=np.float32)
-            self.updater.thresholds = torch.as_tensor(thresholds).to(self.device)
+            self.updater.set_thresholds(self._thresholds_at(self.iteration))
         rollout, stats = self.collect(preferences)
         t_rollout = time.perf_counter() - t_start
         result = self.updater.update(rollout, torch.as_tensor(preferences).to(self.device), self.slices)
