@@ -4,6 +4,7 @@ declared constraint terms in the declared order, and a new constraint is one reg
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import numpy as np
 import pytest
@@ -42,6 +43,39 @@ def test_command_overrides_win_over_the_declared_ranges() -> None:
     np.testing.assert_array_equal(env.command_ranges, [[0.0, 0.5], [-0.3, 0.3], [-0.5, 0.5]])
     assert env.stand_fraction == 0.0
     assert env.overrides["lin_vel_y"] is None  # the record keeps "the task's", so it rebuilds the same env
+
+
+def test_axis_zeroing_is_off_by_default_and_leaves_the_draws_unchanged() -> None:
+    """Off (the declared 0), the sampler draws nothing extra: the commands of a reset and three resamples hash to
+    what the sampler drew before axis zeroing existed (commit 967da96), and no walking draw has a 0 axis."""
+    env = make("quadruped", num_envs=64, seed=3, resample_s=0.02)  # a resample every control step
+    assert env.task_spec.commands.axis_zero_fraction == 0.0
+    env.reset()
+    digest = hashlib.sha256(env.commands.tobytes())
+    for _ in range(3):
+        env.step(np.zeros((64, 12), dtype=np.float32))
+        digest.update(env.commands.tobytes())
+        assert not np.any(env.commands[~env.standing] == 0.0)
+    assert digest.hexdigest() == "d740de90672b26dd164cb0a4445fd32f0cb553d7aaebbc56258fb2508446d832"
+
+
+def test_axis_zeroing_sets_each_axis_to_zero_independently() -> None:
+    """Ranges away from 0 and no stand draws: each axis is 0 in a share p of the draws, all three in p^3, and a
+    kept axis keeps its uniform draw. 4096 draws: 4 binomial standard deviations is 0.031 at p = 0.5."""
+    p, n = 0.5, 4096
+    env = make("quadruped", num_envs=n, seed=0, stand_fraction=0.0, axis_zero_fraction=p,
+               lin_vel_x=[0.5, 1.0], lin_vel_y=[0.5, 1.0], yaw_rate=[0.5, 1.0])
+    env.reset()
+    zero = env.commands == 0.0
+    np.testing.assert_allclose(zero.mean(axis=0), p, atol=4 * np.sqrt(p * (1 - p) / n))
+    np.testing.assert_allclose(np.all(zero, axis=1).mean(), p ** 3, atol=4 * np.sqrt(p ** 3 * (1 - p ** 3) / n))
+    np.testing.assert_allclose(np.mean(zero[:, 0] & zero[:, 1]), p ** 2, atol=4 * np.sqrt(p ** 2 * (1 - p ** 2) / n))
+    kept = env.commands[~zero]
+    assert np.all((kept >= 0.5) & (kept <= 1.0))
+    np.testing.assert_array_equal(env.standing, np.all(zero, axis=1))  # only an all-zero draw is a stand command
+    every = make("quadruped", num_envs=8, seed=0, stand_fraction=0.0, axis_zero_fraction=1.0)
+    every.reset()
+    assert np.all(every.commands == 0.0) and np.all(every.standing)
 
 
 def _fast_joints(c: terms.StepContext) -> np.ndarray:
@@ -89,6 +123,7 @@ def test_a_bad_declaration_names_the_task_and_the_field(change: dict, match: str
     (dict(lin_vel_x=(1.5, -0.5)), r"commands.lin_vel_x: expected finite \[low, high\]"),
     (dict(stand_fraction=2.0), r"commands.stand_fraction: expected a share in \[0, 1\]"),
     (dict(resample_s=0.0), "commands.resample_s: expected a positive time"),
+    (dict(axis_zero_fraction=-0.1), r"commands.axis_zero_fraction: expected a share in \[0, 1\]"),
 ])
 def test_bad_command_ranges_name_the_field(change: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):

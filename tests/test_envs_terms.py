@@ -113,6 +113,7 @@ def test_unknown_override_names_key_and_valid_keys():
     ("objectives", ["velocity_tracking", "speed"], "unknown objective 'speed'"),
     ("objectives", "velocity_tracking", "list of names"),
     ("stand_fraction", 1.5, r"\[0, 1\]"),
+    ("axis_zero_fraction", 1.5, r"axis_zero_fraction: expected a share in \[0, 1\]"),
     ("num_threads", -1, "num_threads"),
 ])
 def test_bad_override_values(key, value, match):

@@ -43,7 +43,8 @@ def describe(task: str) -> dict:
                    "fall_height": robot.fall_height},
         "gait": {"kind": robot.gait.kind, "period_s": robot.gait.period_s, "duty": robot.gait.duty},
         "commands": {"lin_vel_x": list(cmd.lin_vel_x), "lin_vel_y": list(cmd.lin_vel_y),
-                     "yaw_rate": list(cmd.yaw_rate), "stand_fraction": cmd.stand_fraction},
+                     "yaw_rate": list(cmd.yaw_rate), "stand_fraction": cmd.stand_fraction,
+                     "axis_zero_fraction": cmd.axis_zero_fraction},
         "gymnasium_id": f"legged_cmorl/{task.capitalize()}-v0",
         "training_defaults": task_defaults(task),
     }
@@ -89,7 +90,8 @@ def main(args: argparse.Namespace) -> int:
               f"{t['gait']['duty']:g}")
         c = t["commands"]
         print(f"  commands: vx {c['lin_vel_x']} m/s, vy {c['lin_vel_y']} m/s, yaw {c['yaw_rate']} rad/s, "
-              f"{c['stand_fraction']:.0%} told to stand")
+              f"{c['stand_fraction']:.0%} told to stand"
+              + (f", each axis 0 in {c['axis_zero_fraction']:.0%} of draws" if c["axis_zero_fraction"] else ""))
         if t["training_defaults"]:
             print("  trains with: " + ", ".join(f"{k}={v}" for k, v in t["training_defaults"].items()))
     print(f"{mo['task']}  (any MO-Gymnasium env with Box spaces; docs/mo-gymnasium.md)")

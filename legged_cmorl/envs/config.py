@@ -38,6 +38,7 @@ class TaskConfig:
     yaw_rate: tuple[float, float] | None = None
     stand_fraction: float | None = None
     resample_s: float | None = None
+    axis_zero_fraction: float | None = None  # each axis of a walking draw set to 0 with this probability
     stand_threshold: float = 0.1  # |v_xy cmd| and |yaw cmd| below this: told to stand (all-stance reference)
 
     # Terminations beyond the robot spec's fall_height and termination-body contacts.
@@ -112,8 +113,8 @@ def _coerce(key: str, value: Any) -> Any:
         raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
     if isinstance(value, float):
         _check_number(key, value)
-        if key == "stand_fraction" and value > 1:
-            raise ValueError(f"stand_fraction: expected a share in [0, 1], got {value}")
+        if key in ("stand_fraction", "axis_zero_fraction") and value > 1:
+            raise ValueError(f"{key}: expected a share in [0, 1], got {value}")
     if isinstance(value, tuple) and key != "objectives":
         for v in value:
             _check_number(key, v)

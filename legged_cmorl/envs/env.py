@@ -116,6 +116,7 @@ class LocomotionEnv:
         cmd = spec.commands.overridden_by(config)
         self._cmd_ranges = np.array([cmd.lin_vel_x, cmd.lin_vel_y, cmd.yaw_rate], dtype=np.float64)
         self._stand_fraction = cmd.stand_fraction
+        self._axis_zero_fraction = cmd.axis_zero_fraction
         self._resample_steps = max(1, int(round(cmd.resample_s / self.control_dt)))
         self._push_steps = int(round(config.push_interval_s / self.control_dt)) if config.push_interval_s > 0 else 0
         self._cos_fall = np.cos(np.radians(config.fall_tilt_deg))
@@ -201,6 +202,8 @@ class LocomotionEnv:
         cmd = low + (high - low) * self.streams.random(ids, (3,))
         stand = self.streams.random(ids) < self._stand_fraction
         cmd[stand] = 0.0
+        if self._axis_zero_fraction > 0.0:  # drawn only when on, so the streams are unchanged with it off
+            cmd[self.streams.random(ids, (3,)) < self._axis_zero_fraction] = 0.0
         # Commands too small to walk meaningfully become exact stand commands (all-stance reference).
         cmd[self.is_stand_command(cmd)] = 0.0
         self._commands[ids] = cmd

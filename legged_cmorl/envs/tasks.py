@@ -32,14 +32,20 @@ class CommandRanges:
     yaw_rate: tuple[float, float]  # rad/s
     stand_fraction: float  # share of draws that are stand commands (0, 0, 0)
     resample_s: float
+    # Each axis of a draw is set to 0 with this probability, independently of the others, so commands on
+    # one axis alone (backward, sideways, turning in place) are drawn as often as the grid asks for them; uniform
+    # draws almost never leave an axis at 0.
+    axis_zero_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("lin_vel_x", "lin_vel_y", "yaw_rate"):
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high) and low <= high):
                 raise ValueError(f"commands.{name}: expected finite [low, high] with low <= high, got {[low, high]}")
-        if not 0.0 <= self.stand_fraction <= 1.0:
-            raise ValueError(f"commands.stand_fraction: expected a share in [0, 1], got {self.stand_fraction}")
+        for name in ("stand_fraction", "axis_zero_fraction"):
+            share = getattr(self, name)
+            if not 0.0 <= share <= 1.0:
+                raise ValueError(f"commands.{name}: expected a share in [0, 1], got {share}")
         if not self.resample_s > 0.0:
             raise ValueError(f"commands.resample_s: expected a positive time in seconds, got {self.resample_s}")
 
@@ -59,7 +65,8 @@ class TaskSpec:
     config: TaskConfig
     # Constraint name (terms.CONSTRAINTS) -> per-step threshold d on its mean cost, in the env's cost order.
     constraints: dict[str, float]
-    # Used wherever the config's lin_vel_x, lin_vel_y, yaw_rate, stand_fraction or resample_s is None.
+    # Used wherever the config's lin_vel_x, lin_vel_y, yaw_rate, stand_fraction, resample_s or axis_zero_fraction
+    # is None.
     commands: CommandRanges
     # The recipe: `--set`-style key -> value, keys resolved the way `--set` resolves them, applied under train's
     # flags and `--set` items (`runner.task_defaults`). Empty: the config dataclasses' defaults suit the task.
