@@ -108,15 +108,9 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
         overrides["push_interval_s"] = float(config.push_interval_s)
     probe = make_env(num_envs=1, seed=config.seed, **overrides)
     rows = task_tracking_commands(probe)
-    mass = probe.robot_mass
-    constraints = {"names": list(probe.constraint_names),
-                   "thresholds": [float(d) for d in probe.constraint_thresholds]}
-    gait_period_s = float(probe.robot.gait.period_s)
     if preferences.ndim != 2 or preferences.shape[1] != probe.num_objectives:
         raise ValueError(f"preferences: expected [P, {probe.num_objectives}], got shape {preferences.shape}")
-    dt = float(probe.control_dt)
-    horizon = max(1, min(int(round(config.horizon_s / dt)), int(probe.max_episode_steps)))
-    settle = min(int(round(config.settle_s / dt)), horizon - 1)
+    facts = _Facts.of(probe, config)
     del probe
 
     commands = np.array([c for _, c in rows], dtype=np.float64)
@@ -129,11 +123,32 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
         w = preferences[start:start + points_per_chunk]
         env = make_env(num_envs=len(w) * per_point, seed=config.seed + index, **overrides)
         cmd = np.tile(np.repeat(commands, R, axis=0), (len(w), 1))
-        parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, horizon, settle))
+        parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, facts.horizon, facts.settle))
     stats = {key: np.concatenate([p[key] for p in parts]).reshape(P, C, R, *parts[0][key].shape[1:])
              for key in parts[0]}
-    return _document(preferences, rows, commands, stats, mass, constraints, gait_period_s, config, dt, horizon,
-                     settle)
+    return _document(preferences, rows, commands, stats, facts, config)
+
+
+@dataclass(frozen=True)
+class _Facts:
+    """What the document states about the task and the episode window, read once from a probe env."""
+
+    mass: float  # kg, nominal (the CoT's m)
+    constraints: dict[str, list]  # {"names": [...], "thresholds": [...]}, the env's cost order
+    gait_period_s: float
+    dt: float  # control step, s
+    horizon: int  # steps per episode
+    settle: int  # steps before the measured window
+
+    @classmethod
+    def of(cls, env: Any, config: TrackingConfig) -> _Facts:
+        dt = float(env.control_dt)
+        horizon = max(1, min(int(round(config.horizon_s / dt)), int(env.max_episode_steps)))
+        return cls(mass=env.robot_mass,
+                   constraints={"names": list(env.constraint_names),
+                                "thresholds": [float(d) for d in env.constraint_thresholds]},
+                   gait_period_s=float(env.robot.gait.period_s), dt=dt, horizon=horizon,
+                   settle=min(int(round(config.settle_s / dt)), horizon - 1))
 
 
 def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.ndarray, horizon: int,
@@ -170,9 +185,8 @@ def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.nda
                 "touchdown_hz": touchdowns.mean(axis=1) / (counted * float(env.control_dt))}
 
 
-def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: dict[str, np.ndarray], mass: float,
-              constraints: dict[str, list], gait_period_s: float, config: TrackingConfig, dt: float, horizon: int,
-              settle: int) -> dict[str, Any]:
+def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: dict[str, np.ndarray], facts: _Facts,
+              config: TrackingConfig) -> dict[str, Any]:
     velocity, power, fell = stats["velocity"], stats["power"], stats["fell"]  # [P, C, R, 3], [P, C, R], [P, C, R]
     with warnings.catch_warnings():
         # a command whose every robot fell before the window has no velocity: NaN, never a pass
@@ -187,7 +201,7 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
     speed = np.hypot(mean_v[..., 0], mean_v[..., 1])
     planar = np.hypot(commands[:, 0], commands[:, 1]) > 0
     with np.errstate(invalid="ignore", divide="ignore"):
-        cot = np.where(planar[None], mean_p / (mass * GRAVITY * speed), np.nan)
+        cot = np.where(planar[None], mean_p / (facts.mass * GRAVITY * speed), np.nan)
     points = []
     for p, w in enumerate(preferences):
         cmds = []
@@ -208,9 +222,9 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
             "mean_power_w": _float(np.mean(mean_p[p, walking])) if walking.any() else None,
         })
     return {
-        "format": "legged-cmorl-tracking/2", "config": asdict(config), "control_dt": dt, "horizon_steps": horizon,
-        "settle_steps": settle, "robot_mass_kg": mass, "constraints": constraints,
-        "gait_period_s": gait_period_s,
+        "format": "legged-cmorl-tracking/2", "config": asdict(config), "control_dt": facts.dt,
+        "horizon_steps": facts.horizon, "settle_steps": facts.settle, "robot_mass_kg": facts.mass,
+        "constraints": facts.constraints, "gait_period_s": facts.gait_period_s,
         "commands": [{"name": n, "command": list(c)} for n, c in rows], "points": points,
     }
 
