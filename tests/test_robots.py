@@ -1,5 +1,6 @@
 """Robot folders: both robots load, their MJCF matches the published dimensions, they stand under PD in real
-MuJoCo, and every kind of broken robot.toml / MJCF is rejected with an error naming the field."""
+MuJoCo, each is its own left/right mirror image, and every kind of broken robot.toml / MJCF is rejected with an error
+naming the field."""
 
 from __future__ import annotations
 
@@ -370,3 +371,66 @@ def test_open_loop_trot_check_rejects_softer_gains(specs):
     assert forward < 0.4
     h, _, _ = _stand(m, spec, 2.0)
     assert abs(h[-1] - spec.nominal_height) > STAND_TOL["quadruped"]
+
+
+# Left <-> right name swaps of each robot's naming scheme (biped L_/R_, quadruped FL/FR and RL/RR).
+MIRROR_SWAPS = {"biped": (("L_", "R_"),), "quadruped": (("FL", "FR"), ("RL", "RR"))}
+
+
+def _frame(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
+
+
+def _mirror_name(name: str, swaps: tuple[tuple[str, str], ...]) -> str:
+    for left, right in swaps:
+        if name.startswith(left):
+            return right + name[len(left):]
+        if name.startswith(right):
+            return left + name[len(right):]
+    return name
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_the_robots_are_left_right_mirror_images(models, robot):
+    """Reflecting y -> -y maps every left body, geom, joint and actuator onto its right twin (positions with y
+    negated, the same masses, inertias, sizes, frictions, ranges, damping and gains) and the base onto itself, so a
+    learned left/right asymmetry in the gait is the policy's, not the model's."""
+    m, swaps = models[robot], MIRROR_SWAPS[robot]
+    flip = np.array([1.0, -1.0, 1.0])
+    names = [m.body(i).name for i in range(m.nbody)]
+    pairs = 0
+    for i, name in enumerate(names):
+        twin = names.index(_mirror_name(name, swaps))
+        np.testing.assert_allclose(m.body_pos[i] * flip, m.body_pos[twin], atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(m.body_ipos[i] * flip, m.body_ipos[twin], atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(m.body_mass[i], m.body_mass[twin], err_msg=name)
+        np.testing.assert_allclose(m.body_inertia[i], m.body_inertia[twin], err_msg=name)
+        mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] == i]
+        theirs = [g for g in range(m.ngeom) if m.geom_bodyid[g] == twin]
+        assert len(mine) == len(theirs), name
+        for g, h in zip(mine, theirs):
+            np.testing.assert_allclose(m.geom_pos[g] * flip, m.geom_pos[h], atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(m.geom_size[g], m.geom_size[h], err_msg=name)
+            np.testing.assert_allclose(m.geom_friction[g], m.geom_friction[h], err_msg=name)
+            # the frame R reflected in the xz plane is F R F; the primitive shapes are symmetric about their own
+            # axes, so each axis of the twin's frame may point either way
+            reflected, twin_frame = np.diag(flip) @ _frame(m.geom_quat[g]) @ np.diag(flip), _frame(m.geom_quat[h])
+            for k in range(3):
+                assert (np.allclose(reflected[:, k], twin_frame[:, k], atol=1e-4)
+                        or np.allclose(reflected[:, k], -twin_frame[:, k], atol=1e-4)), name
+            assert m.geom_type[g] == m.geom_type[h] and m.geom_contype[g] == m.geom_contype[h], name
+        pairs += twin != i
+    assert pairs == {"biped": 10, "quadruped": 12}[robot]  # every leg body has a twin
+    for j in range(1, m.njnt):  # joint 0 is the free root
+        twin = m.joint(_mirror_name(m.joint(j).name, swaps)).id
+        np.testing.assert_allclose(m.jnt_range[j], m.jnt_range[twin])
+        np.testing.assert_allclose(m.jnt_axis[j], m.jnt_axis[twin])
+        np.testing.assert_allclose(m.dof_damping[m.jnt_dofadr[j]], m.dof_damping[m.jnt_dofadr[twin]])
+        np.testing.assert_allclose(m.dof_armature[m.jnt_dofadr[j]], m.dof_armature[m.jnt_dofadr[twin]])
+    for a in range(m.nu):
+        twin = m.actuator(_mirror_name(m.actuator(a).name, swaps)).id
+        np.testing.assert_allclose(m.actuator_gainprm[a], m.actuator_gainprm[twin])
+        np.testing.assert_allclose(m.actuator_biasprm[a], m.actuator_biasprm[twin])
+        np.testing.assert_allclose(m.actuator_forcerange[a], m.actuator_forcerange[twin])
