@@ -1,5 +1,6 @@
-"""`legged-cmorl bench qp --json` end to end on a small actor: it runs, prints JSON, and its primal scipy solve agrees
-with the dual once CG has converged (so the benchmark compares two solutions of the same problem)."""
+"""`legged-cmorl bench qp --json` end to end on a small actor: it runs, prints JSON, defaults to the quadruped's
+observation and action sizes, and its primal scipy solve agrees with the dual once CG has converged (so the
+benchmark compares two solutions of the same problem)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import json
 import torch
 
 from legged_cmorl.cli import main
+from legged_cmorl.envs import make
 
 
 def test_bench_qp_json_small(capsys):
@@ -20,6 +22,8 @@ def test_bench_qp_json_small(capsys):
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert out["setting"]["N"] == 2 and out["setting"]["M"] == 3
+    quadruped = make("quadruped", num_envs=1)  # the default shapes are the quadruped's
+    assert (out["setting"]["obs_dim"], out["setting"]["action_dim"]) == (quadruped.obs_dim, quadruped.action_dim)
     for case, mode in (("normal", "normal"), ("recovery", "recovery")):
         row = out[case]
         assert row["mode"] == mode and row["qp_status"] == "PIQP_SOLVED"

@@ -34,13 +34,24 @@ from legged_cmorl.algo.comoga import aggregate
 from legged_cmorl.algo.fisher import flat_grad, make_fisher_vp, num_params, solve_many
 from legged_cmorl.algo.modules import UniversalActor
 from legged_cmorl.argtypes import seed as seed_arg
+from legged_cmorl.envs.observation import make_layout
+from legged_cmorl.robots import load_robot
+
+
+def _quadruped_shapes() -> tuple[int, int]:
+    """(observation size, action size) of the quadruped: the bench's default shapes."""
+    joints = len(load_robot("quadruped").joint_names)
+    return make_layout(joints)[-1].stop, joints
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--obs-dim", type=int, default=47, help="observation size (default: the quadruped's 47)")
+    obs_dim, action_dim = _quadruped_shapes()
+    parser.add_argument("--obs-dim", type=int, default=obs_dim, help=f"observation size (default: the quadruped's "
+                        f"{obs_dim})")
     parser.add_argument("--objectives", type=int, default=2, help="N (default 2)")
     parser.add_argument("--constraints", type=int, default=3, help="M (default 3)")
-    parser.add_argument("--action-dim", type=int, default=12, help="action size (default 12)")
+    parser.add_argument("--action-dim", type=int, default=action_dim, help=f"action size (default: the quadruped's "
+                        f"{action_dim})")
     parser.add_argument("--hidden", type=int, nargs="+", default=[128, 128], help="actor hidden sizes")
     parser.add_argument("--states", type=int, default=1024, help="states in the Fisher batch (default 1024)")
     parser.add_argument("--cg-iters", type=int, default=10)
@@ -171,7 +182,8 @@ def run(args: argparse.Namespace) -> dict:
         fvp_times[method], _ = _median_time(lambda: f(block), args.repeats)
     out = {
         "benchmark": "qp",
-        "setting": {"D": num_params(actor), "N": heads, "M": k - heads, "states": args.states,
+        "setting": {"D": num_params(actor), "N": heads, "M": k - heads, "obs_dim": args.obs_dim,
+                    "action_dim": args.action_dim, "states": args.states,
                     "cg_iters": args.cg_iters, "damping": args.damping, "max_kl": args.max_kl,
                     "torch_threads": torch.get_num_threads(), "repeats": args.repeats,
                     "machine": platform.processor() or platform.machine()},
