@@ -38,7 +38,7 @@ class TaskConfig:
     yaw_rate: tuple[float, float] | None = None
     stand_fraction: float | None = None
     resample_s: float | None = None
-    axis_zero_fraction: float | None = None  # each axis of a walking draw set to 0 with this probability
+    axis_zero_fraction: float | None = None  # each axis of a command draw set to 0 with this probability
     stand_threshold: float = 0.1  # |v_xy cmd| and |yaw cmd| below this: told to stand (all-stance reference)
 
     # Terminations beyond the robot spec's fall_height and termination-body contacts.

@@ -32,9 +32,9 @@ class CommandRanges:
     yaw_rate: tuple[float, float]  # rad/s
     stand_fraction: float  # share of draws that are stand commands (0, 0, 0)
     resample_s: float
-    # Each axis of a draw is set to 0 with this probability, independently of the others, so commands on
-    # one axis alone (backward, sideways, turning in place) are drawn as often as the grid asks for them; uniform
-    # draws almost never leave an axis at 0.
+    # Each axis of a draw is set to 0 with this probability, independently of the others, so that commands on one
+    # axis alone (backward, sideways, turning in place) are drawn often; uniform draws almost never leave an axis
+    # at 0.
     axis_zero_fraction: float = 0.0
 
     def __post_init__(self) -> None:
