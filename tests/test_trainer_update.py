@@ -9,6 +9,7 @@ import torch
 from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl
 from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.modules import NetworkConfig, build_actor, build_critic
+from legged_cmorl.envs.mirror import Mirror, SignedPermutation
 from legged_cmorl.runner.config import ComogaConfig
 
 
@@ -155,3 +156,46 @@ def test_critic_trunk_setting_is_checked_and_old_configs_mean_separate_trunks():
     assert TrainConfig.from_dict(old).network.critic_trunk == "separate"
     today_separate = TrainConfig().network.critic_trunk == "separate"
     assert ("network.critic_trunk=separate" in changed_settings(old)) == (not today_separate)
+
+
+def test_mirror_augmentation_fits_the_symmetrised_target():
+    """On a state set closed under the reflection M, the fit's optimum is pi(s) = (t(s) + M t(M s)) / 2 (equal
+    stds: the KL is a squared mean error); without the mirror it is t(s)."""
+    obs_mirror = SignedPermutation((1, 0, 2, 3, 5, 4), (1.0, 1.0, -1.0, 1.0, -1.0, -1.0))
+    act_mirror = SignedPermutation((1, 0, 2), (1.0, 1.0, -1.0))
+    gen = torch.Generator().manual_seed(7)
+    half = torch.randn(24, 6, generator=gen)
+    obs = torch.cat([half, obs_mirror(half)])
+    targets = torch.randn(48, 3, generator=gen) * 0.5
+    symmetrised = 0.5 * (targets + act_mirror(targets[torch.cat([torch.arange(24, 48), torch.arange(24)])]))
+    fits = {}
+    for mirror in (None, Mirror(obs_mirror, act_mirror)):
+        torch.manual_seed(0)
+        actor = build_actor(6, 2, 3, NetworkConfig(actor_hidden=[128, 128], init_std=0.5))
+        config = ComogaConfig(distill_epochs=200, distill_minibatches=1, distill_lr=3e-3, max_grad_norm=1e3)
+        updater = ComogaUpdater(actor, build_critic(6, 2, 1, NetworkConfig(critic_hidden=[16])), config,
+                                np.zeros(1, np.float32), torch.Generator().manual_seed(0), mirror=mirror)
+        w = torch.tensor([0.4, 0.6])
+        group = GroupData(preference=w, obs=obs, obs_n=actor.normalize(obs), actions=targets,
+                          obj_adv=torch.zeros(48, 2), cost_adv=torch.zeros(48, 1), mean_costs=torch.zeros(1),
+                          cost_value=torch.zeros(1), mean_objectives=torch.zeros(2))
+        out = updater.distill([group], [(targets, actor.log_std.detach().expand(48, -1).clone())])
+        with torch.no_grad():
+            fits[mirror is not None] = actor(obs, w.expand(48, -1))
+        assert ("distill_mirror_kl_after" in out) == (mirror is not None)
+    spread = (targets - symmetrised).square().mean()
+    assert (fits[True] - symmetrised).square().mean() < 0.02 * spread
+    assert (fits[False] - targets).square().mean() < 0.02 * spread  # the control: without it, the plain target
+
+
+def test_mirror_augmentation_is_refused_for_an_env_without_a_mirror():
+    from analytic_env import AnalyticEnv
+
+    from legged_cmorl.runner.config import TrainConfig, apply_overrides
+    from legged_cmorl.runner.trainer import Trainer
+
+    config = TrainConfig()
+    apply_overrides(config, ["run.task=analytic", "run.num_envs=8", "comoga.num_groups=2",
+                             "comoga.mirror_augmentation=true"])
+    with pytest.raises(ValueError, match="mirror_augmentation: this env has no left/right mirror map"):
+        Trainer(config, AnalyticEnv(8))

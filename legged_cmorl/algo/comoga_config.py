@@ -63,6 +63,9 @@ class ComogaConfig:
     # fit the shared log-std by distillation too; False: it takes the mean of the groups' log-std steps (Adam's
     # sign-like updates would move it at ~lr per step whatever its gradient)
     distill_log_std: bool = False
+    # also fit each state's left/right mirror image to the mirror image of its target action (`envs.mirror`;
+    # needs an env with a `mirror` map): the universal policy learns one gait and its reflection from each sample
+    mirror_augmentation: bool = False
     # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
     critic_epochs: int = 5
     critic_minibatches: int = 4

@@ -19,6 +19,8 @@ Choices the paper leaves open, made here **[ours]**:
 - Objective advantages are standardised per objective and per group (a shared std would break scale invariance).
 - The Fisher-vector product (`legged_cmorl.algo.fisher`, closed form for the Gaussian actor) runs on a random
   `fisher_fraction` of the group's states (TRPO-style subsampling); gradients use every state.
+- With `mirror_augmentation`, the distillation also fits each state's left/right mirror image to the mirror image
+  of its target action (`legged_cmorl.envs.mirror`), after the group steps, which use the collected states only.
 
 Every batch statistic goes through a `algo.reduce.Reducer`, and every random subset (the Fisher's states, the
 minibatches) is drawn over *global* sample indices, so data-parallel ranks that each hold a block of the envs compute
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -42,6 +44,7 @@ from legged_cmorl.algo.modules import UniversalActor
 from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.algo.registry import get_algorithm
 from legged_cmorl.algo.storage import Rollout, bootstrap_values
+from legged_cmorl.envs.mirror import Mirror
 
 AggregateFn = Callable[..., Any]
 
@@ -178,10 +181,12 @@ class ComogaUpdater:
     def __init__(self, actor: UniversalActor, critic: nn.Module, config: ComogaConfig, thresholds: np.ndarray,
                  generator: torch.Generator, aggregate_fn: AggregateFn | None = None,
                  objective_floor: np.ndarray | None = None, algo: str = "comoga",
-                 reducer: Reducer | None = None) -> None:
+                 reducer: Reducer | None = None, mirror: Mirror | None = None) -> None:
         """`critic(obs_n, w)` gives [..., N + M] normalised values, objectives first (`modules.build_critic`);
-        `reducer` sums the statistics over data-parallel ranks (default: one process)."""
+        `reducer` sums the statistics over data-parallel ranks (default: one process); with `mirror` (the env's
+        left/right reflection) the distillation fits every state's mirror image too."""
         self.reducer = reducer or Reducer()
+        self.mirror = mirror
         self.actor, self.critic = actor, critic
         self.config = config
         self.device = actor.log_std.device  # the learner's device: the networks', every buffer's here
@@ -375,13 +380,17 @@ class ComogaUpdater:
         steps: the objective's minimiser in its quadratic model when the groups' Fishers agree; `"old"` starts at
         theta_old, as the paper does. With `distill_log_std=False`
         the shared log-std takes the mean step and is not fitted: Adam's sign-like updates would move it at ~lr per
-        step whatever the size of its gradient.
+        step whatever the size of its gradient. With a mirror the fit covers the reflected states too
+        (`with_reflections`); `kl_old_new` stays on the collected states.
         """
         c = self.config
+        collected = sum(g.obs_n.shape[0] for g in groups)
+        if self.mirror is not None:
+            groups, targets = self.with_reflections(groups, targets)
         obs_n = torch.cat([g.obs_n for g in groups])
         w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
         with torch.no_grad():
-            old_mean = self.actor.mean_from_normalized(obs_n, w)
+            old_mean = self.actor.mean_from_normalized(obs_n[:collected], w[:collected])
             old_log_std = self.actor.log_std.detach().clone()
         whole_step = c.distill_init == "mean_step"
         if steps and (whole_step or not c.distill_log_std):
@@ -412,7 +421,9 @@ class ComogaUpdater:
         # Groups that share one preference have nothing to reconcile: the mean step is the fit (in the quadratic
         # model), and Adam would only add its own noise.
         prefs = torch.stack([g.preference for g in groups])
-        one_preference = bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
+        # (Not so for reflected states: the mean step does not fit them.)
+        one_preference = (bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
+                          and self.mirror is None)
         for _ in range(0 if one_preference else c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for chosen in perm.chunk(c.distill_minibatches):
@@ -427,11 +438,29 @@ class ComogaUpdater:
         with torch.no_grad():
             self.actor.log_std.clamp_(min=float(np.log(c.min_std)))  # also when no Adam step ran
             kl_after = float(red.mean(kls(slice(None))))
-            mean = self.actor.mean_from_normalized(obs_n, w)
+            mean = self.actor.mean_from_normalized(obs_n[:collected], w[:collected])
             kl_old_new = float(red.mean(gaussian_kl(old_mean, old_log_std.expand_as(mean), mean,
                                                     self.actor.log_std.expand_as(mean))))
-        return {"distill_kl_before": kl_before, "distill_kl_after": kl_after, "kl_old_new": kl_old_new,
-                "policy_std": float(self.actor.log_std.detach().exp().mean())}
+            out = {"distill_kl_before": kl_before, "distill_kl_after": kl_after, "kl_old_new": kl_old_new,
+                   "policy_std": float(self.actor.log_std.detach().exp().mean())}
+            if self.mirror is not None:  # how far the fitted policy is from its own mirror image
+                out["distill_mirror_kl_after"] = float(red.mean(kls(slice(collected, None))))
+        return out
+
+    @torch.no_grad()
+    def with_reflections(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]]
+                         ) -> tuple[list[GroupData], list[tuple[torch.Tensor, torch.Tensor]]]:
+        """The groups and targets followed by their left/right mirror images (`envs.mirror`): the reflected state
+        of each sample, with the reflected target action, so the fit makes pi(M s) = M pi(s) as well."""
+        mirror = self.mirror
+        assert mirror is not None
+        reflected = []
+        for g in groups:
+            obs = mirror.obs(g.obs)
+            reflected.append(replace(g, obs=obs, obs_n=self.actor.normalize(obs)))
+        perm = list(mirror.action.index)
+        reflected_targets = [(mirror.action(mean), log_std[..., perm]) for mean, log_std in targets]
+        return groups + reflected, targets + reflected_targets
 
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:

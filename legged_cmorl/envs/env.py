@@ -18,6 +18,7 @@ import numpy as np
 
 from legged_cmorl.envs import terms
 from legged_cmorl.envs.config import TaskConfig
+from legged_cmorl.envs.mirror import Mirror, mirror_maps
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
 from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
 from legged_cmorl.envs.streams import make_streams
@@ -104,6 +105,8 @@ class LocomotionEnv:
         qpos0 = m.key("home").qpos.copy() if self.physics.home_key >= 0 else m.qpos0.copy()
         qpos0[self._qadr] = self.default_pose
         self._qpos0 = qpos0
+        # the left/right reflection of observation and action (None for a robot that is not its own mirror image)
+        self.mirror: Mirror | None = mirror_maps(m, robot, self.obs_layout, qpos0)
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
         self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
         base = m.body(robot.base_body).id
