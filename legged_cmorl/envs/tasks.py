@@ -118,8 +118,9 @@ TASKS: dict[str, TaskSpec] = _table(
         commands=CommandRanges(lin_vel_x=(-0.5, 1.5), lin_vel_y=(-0.3, 0.3), yaw_rate=(-0.5, 0.5),
                                stand_fraction=0.1, resample_s=5.0),
         # Forward walking is learned in the first 350 iterations; backward, sideways and slow commands take the
-        # next 350 (docs/results.md, "Tracking").
-        training={"iterations": 700},
+        # next 350. Fitting each state's mirror image too (the robot is its own) evens out the gait's left and
+        # right and tracks sideways and backward more closely on every seed (docs/results.md, "Tracking").
+        training={"iterations": 700, "mirror_augmentation": True},
     ),
     TaskSpec(
         name="biped",
