@@ -31,6 +31,13 @@ from legged_cmorl.robots.spec import RobotSpec
 
 _REFLECT = np.array([1.0, -1.0, 1.0])
 _TOL = 1e-6  # m and unit-vector components: the robots are mirrored to float precision (tests/test_robots.py)
+# the reflection of each three-component observation term: (index, sign)
+_VECTOR_TERMS = {
+    "base_lin_vel": ((0, 1, 2), (1.0, -1.0, 1.0)),  # a vector: y negated
+    "base_ang_vel": ((0, 1, 2), (-1.0, 1.0, -1.0)),  # a pseudo-vector: x and z negated
+    "projected_gravity": ((0, 1, 2), (1.0, -1.0, 1.0)),
+    "command": ((0, 1, 2), (1.0, -1.0, -1.0)),  # vx, vy, yaw rate
+}
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,13 @@ class Mirror:
     action: SignedPermutation
 
 
+def _posed(model: mujoco.MjModel, qpos: np.ndarray) -> mujoco.MjData:
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    return data
+
+
 def _twin(points: np.ndarray) -> np.ndarray | None:
     """For each point [n, 3], the index of the point at its reflection; None if one has no twin."""
     twins = []
@@ -78,9 +92,7 @@ def _twin(points: np.ndarray) -> np.ndarray | None:
 
 def joint_mirror(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> SignedPermutation | None:
     """The joints' reflection (action order) in the pose `qpos` (a mirror-symmetric one: the default pose)."""
-    data = mujoco.MjData(model)
-    data.qpos[:] = qpos
-    mujoco.mj_kinematics(model, data)
+    data = _posed(model, qpos)
     ids = [model.joint(name).id for name in robot.joint_names]
     if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in ids):
         return None
@@ -106,9 +118,7 @@ def joint_mirror(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> S
 
 def _gait_clock_sign(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> float | None:
     """-1 if the twins' feet are half a gait period apart, +1 if in phase, None otherwise (or no foot twins)."""
-    data = mujoco.MjData(model)
-    data.qpos[:] = qpos
-    mujoco.mj_kinematics(model, data)
+    data = _posed(model, qpos)
     twins = _twin(data.geom_xpos[[model.geom(g).id for g in robot.foot_geoms]])
     if twins is None:
         return None
@@ -128,9 +138,7 @@ def mirror_maps(model: mujoco.MjModel, robot: RobotSpec, layout: tuple[ObsTerm, 
     clock = _gait_clock_sign(model, robot, qpos)
     if joints is None or clock is None:
         return None
-    fixed = {"base_lin_vel": ((0, 1, 2), (1.0, -1.0, 1.0)), "base_ang_vel": ((0, 1, 2), (-1.0, 1.0, -1.0)),
-             "projected_gravity": ((0, 1, 2), (1.0, -1.0, 1.0)), "command": ((0, 1, 2), (1.0, -1.0, -1.0)),
-             "gait_phase": ((0, 1), (clock, clock))}
+    fixed = {**_VECTOR_TERMS, "gait_phase": ((0, 1), (clock, clock))}
     per_joint = (joints.index, joints.sign)
     index: list[int] = []
     sign: list[float] = []
