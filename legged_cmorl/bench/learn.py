@@ -388,7 +388,9 @@ def markdown_table(doc: dict[str, Any]) -> str:
     own = doc.get("task_defaults") or {}
     settings = "Settings: every method at its defaults"
     if own:
-        settings += f" and the {doc['task']}'s own ({', '.join(f'{k}={v}' for k, v in own.items())})"
+        # as `--set` spells them (true, not Python's True)
+        spelt = (f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in own.items())
+        settings += f" and the {doc['task']}'s own ({', '.join(spelt)})"
     if moved:
         settings += "; moved by --set: " + "; ".join(f"{algo}: {', '.join(items)}" for algo, items in moved.items())
     lines += ["", settings + "."]
