@@ -116,6 +116,14 @@ def test_relative_links_point_to_existing_files_and_headings(doc):
     assert not broken, "broken links:\n" + "\n".join(broken)
 
 
+@pytest.mark.parametrize("doc", DOC_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_docs_hold_no_control_characters(doc):
+    """A tab or form feed in a doc is a formula mangled by an escape ("\\theta" written as a tab + "heta")."""
+    bad = [(number, line) for number, line in enumerate(doc.read_text().split("\n"), 1)  # splitlines eats \f
+           if any(ord(c) < 32 for c in line)]
+    assert not bad, f"{doc.relative_to(ROOT)}: control characters on lines {[n for n, _ in bad]}"
+
+
 def test_link_checker_finds_links_and_headings():
     """The checker itself: it sees the README's links and this repository's headings (guards against a regex that
     silently matches nothing)."""
