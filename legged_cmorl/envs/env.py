@@ -12,6 +12,7 @@ future steps, so a training run resumes bit-exactly.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -105,8 +106,6 @@ class LocomotionEnv:
         qpos0 = m.key("home").qpos.copy() if self.physics.home_key >= 0 else m.qpos0.copy()
         qpos0[self._qadr] = self.default_pose
         self._qpos0 = qpos0
-        # the left/right reflection of observation and action (None for a robot that is not its own mirror image)
-        self.mirror: Mirror | None = mirror_maps(m, robot, self.obs_layout, qpos0)
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
         self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
         base = m.body(robot.base_body).id
@@ -174,6 +173,12 @@ class LocomotionEnv:
     def stand_fraction(self) -> float:
         """Share of sampled commands that are stand commands (0, 0, 0): the task's, unless the config overrides it."""
         return float(self._stand_fraction)
+
+    @cached_property
+    def mirror(self) -> Mirror | None:
+        """The left/right reflection of observation and action (None for a robot that is not its own mirror image),
+        derived from the model on first use: only mirror-augmented training asks for it."""
+        return mirror_maps(self.model, self.robot, self.obs_layout, self._qpos0)
 
     @property
     def gait_phase(self) -> np.ndarray:

@@ -30,7 +30,7 @@ from legged_cmorl.envs.observation import ObsTerm
 from legged_cmorl.robots.spec import RobotSpec
 
 _REFLECT = np.array([1.0, -1.0, 1.0])
-_TOL = 1e-6  # m and unit-vector components: the robots are mirrored to float precision (tests/test_robots.py)
+_TOL = 1e-6  # m, unit-vector components, gait phases: the robots are mirrored to float precision (test_robots)
 # the reflection of each three-component observation term: (index, sign)
 _VECTOR_TERMS = {
     "base_lin_vel": ((0, 1, 2), (1.0, -1.0, 1.0)),  # a vector: y negated
@@ -92,7 +92,10 @@ def _twin(points: np.ndarray) -> np.ndarray | None:
 
 def joint_mirror(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> SignedPermutation | None:
     """The joints' reflection (action order) in the pose `qpos` (a mirror-symmetric one: the default pose)."""
-    data = _posed(model, qpos)
+    return _joint_mirror(model, robot, _posed(model, qpos))
+
+
+def _joint_mirror(model: mujoco.MjModel, robot: RobotSpec, data: mujoco.MjData) -> SignedPermutation | None:
     ids = [model.joint(name).id for name in robot.joint_names]
     if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in ids):
         return None
@@ -110,15 +113,14 @@ def joint_mirror(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> S
         signs.append(found[0][1])
     if sorted(twins) != list(range(len(ids))):
         return None
-    pose = qpos[[model.jnt_qposadr[j] for j in ids]]
+    pose = data.qpos[[model.jnt_qposadr[j] for j in ids]]
     if not np.allclose(pose, np.asarray(signs) * pose[twins], atol=_TOL):
         return None  # the pose is not its own reflection
     return SignedPermutation(tuple(int(j) for j in twins), tuple(signs))
 
 
-def _gait_clock_sign(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) -> float | None:
+def _gait_clock_sign(model: mujoco.MjModel, robot: RobotSpec, data: mujoco.MjData) -> float | None:
     """-1 if the twins' feet are half a gait period apart, +1 if in phase, None otherwise (or no foot twins)."""
-    data = _posed(model, qpos)
     twins = _twin(data.geom_xpos[[model.geom(g).id for g in robot.foot_geoms]])
     if twins is None:
         return None
@@ -134,8 +136,9 @@ def _gait_clock_sign(model: mujoco.MjModel, robot: RobotSpec, qpos: np.ndarray) 
 def mirror_maps(model: mujoco.MjModel, robot: RobotSpec, layout: tuple[ObsTerm, ...],
                 qpos: np.ndarray) -> Mirror | None:
     """The observation and action reflections of a robot in its default pose `qpos`, or None where it has none."""
-    joints = joint_mirror(model, robot, qpos)
-    clock = _gait_clock_sign(model, robot, qpos)
+    data = _posed(model, qpos)
+    joints = _joint_mirror(model, robot, data)
+    clock = _gait_clock_sign(model, robot, data)
     if joints is None or clock is None:
         return None
     fixed = {**_VECTOR_TERMS, "gait_phase": ((0, 1), (clock, clock))}

@@ -89,13 +89,12 @@ class Trainer:
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.trained_thresholds = training_thresholds(env.constraint_thresholds, c.cost_margin)
-        mirror = getattr(env, "mirror", None)
+        mirror = getattr(env, "mirror", None) if c.mirror_augmentation else None
         if c.mirror_augmentation and mirror is None:
             raise ValueError("comoga.mirror_augmentation: this env has no left/right mirror map (`env.mirror`: a "
                              "locomotion task on a robot that is its own mirror image has one)")
         self.updater = ComogaUpdater(self.actor, self.critic, c, self._thresholds_at(0), self.generator,
-                                     aggregate_fn, floor, run.algo, self.reducer,
-                                     mirror if c.mirror_augmentation else None)
+                                     aggregate_fn, floor, run.algo, self.reducer, mirror)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
                                       self.num_objectives, self.num_constraints, self.device)
         self.global_envs = env.num_envs * self.reducer.world_size
