@@ -8,6 +8,9 @@ given no RUN_DIR (`legged_cmorl.policy.shipped_policy_dir`):
                                 RNG streams and the 512-env physics state are what make a training checkpoint ~3 MB)
     eval/front.json, front.png, constraints.png, tracking.json, tracking.png
                                 the run's full evaluation (`legged-cmorl eval RUN_DIR`)
+    eval/tracking_randomized.json, tracking_randomized.png
+                                where the run has them (`legged-cmorl eval RUN_DIR --randomize`): the tracking
+                                evaluation again with domain randomisation and pushes
     check.json                  a short evaluation (CHECK_SETTINGS) and what it measured; tests/test_shipped_policies
                                 re-runs it and requires the same constraint satisfaction
     REPRODUCE.md                the commands that produced all of the above
@@ -35,6 +38,9 @@ from legged_cmorl.runner.config import changed_settings
 # command at the task's share (stand_share None), 6 s each.
 CHECK_SETTINGS: dict[str, Any] = {"grid": 5, "episodes": 3, "horizon_s": 6.0, "seed": 0, "stand_share": None}
 EVAL_FILES = ("front.json", "front.png", "constraints.png", "tracking.json", "tracking.png")
+# Shipped too where the run's eval folder has either (both are then required): `legged-cmorl eval RUN_DIR
+# --randomize` writes them.
+RANDOMIZED_EVAL_FILES = ("tracking_randomized.json", "tracking_randomized.png")
 
 
 def short_check(run_dir: str | os.PathLike) -> dict[str, Any]:
@@ -64,7 +70,21 @@ def train_command(task: str, config: dict[str, Any], payload: dict[str, Any] | N
             f"--seed {run.get('seed')}{sets} --run-dir runs/ship-{task}")
 
 
-def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "") -> str:
+def _eval_files(eval_dir: Path, run_dir: Path) -> tuple[str, ...]:
+    """The evaluation files to ship from `eval_dir`: EVAL_FILES, and RANDOMIZED_EVAL_FILES where it has one of them;
+    CheckpointError naming what is missing."""
+    names = EVAL_FILES
+    if any((eval_dir / name).exists() for name in RANDOMIZED_EVAL_FILES):
+        names += RANDOMIZED_EVAL_FILES
+    missing = [name for name in names if not (eval_dir / name).is_file()]
+    if missing:
+        flag = " --randomize" if set(missing) & set(RANDOMIZED_EVAL_FILES) else ""
+        raise CheckpointError(f"{eval_dir}: missing {missing}; run `legged-cmorl eval {run_dir}{flag}` first")
+    return names
+
+
+def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], status: str = "",
+                    randomized: bool = False) -> str:
     defaults_note = ("every other setting at its default; config.json holds the complete record and "
                      "`legged-cmorl train --set` can restate any of it")
     return (
@@ -73,7 +93,7 @@ def _reproduce_text(task: str, config: dict[str, Any], payload: dict[str, Any], 
         "Reproduce (from the repository root, after `make install`):\n\n"
         "```\n"
         f"{train_command(task, config, payload)}\n"
-        f"legged-cmorl eval runs/ship-{task}\n"
+        f"legged-cmorl eval runs/ship-{task}{' --randomize' if randomized else ''}\n"
         f"python -m legged_cmorl.shipping runs/ship-{task}\n"
         "```\n\n"
         f"({defaults_note}.) Training is deterministic for a given machine and library versions; "
@@ -112,9 +132,7 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: expected the run's config.json beside checkpoints/")
     eval_dir = run_dir / "eval"
-    missing = [name for name in EVAL_FILES if not (eval_dir / name).is_file()]
-    if missing:
-        raise CheckpointError(f"{eval_dir}: missing {missing}; run `legged-cmorl eval {run_dir}` first")
+    eval_files = _eval_files(eval_dir, run_dir)
     config = json.loads(config_path.read_text())
 
     dest_root = Path(dest_root)
@@ -127,13 +145,13 @@ def ship(run_dir: str | os.PathLike, dest_root: str | os.PathLike = SHIPPED_POLI
         save_checkpoint(staging / "checkpoints" / "latest.pt", policy_only)
         shutil.copy2(config_path, staging / "config.json")
         (staging / "eval").mkdir()
-        for name in EVAL_FILES:
+        for name in eval_files:
             shutil.copy2(eval_dir / name, staging / "eval" / name)
-        for name in EVAL_FILES:
             if name.endswith(".json"):
                 _name_the_shipped_folder(staging / "eval" / name, final)
         atomic_write_text(staging / "check.json", json.dumps(short_check(staging), indent=2) + "\n")
-        atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload, status))
+        randomized = RANDOMIZED_EVAL_FILES[0] in eval_files
+        atomic_write_text(staging / "REPRODUCE.md", _reproduce_text(task, config, payload, status, randomized))
         old = None
         if final.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{task}.old.", dir=dest_root))

@@ -71,6 +71,28 @@ def test_a_failed_ship_leaves_the_shipped_folder_as_it_was(tmp_path):
     assert sorted(p.name for p in (tmp_path / "policies").iterdir()) == ["quadruped"]  # no staging left behind
 
 
+def test_the_randomised_tracking_evaluation_ships_where_the_run_has_it_and_only_whole(tmp_path):
+    run = _evaluated_run(tmp_path)
+    config = TrackingConfig(horizon_s=0.5, settle_s=0.2, robots=2, randomize=True)
+    doc = evaluate_tracking_grid(subject_from_run(run), grid=2, config=config)
+    write_tracking(doc, run / "eval", "tracking_randomized")
+    folder = ship(run, tmp_path / "policies")
+    shipped = json.loads((folder / "eval" / "tracking_randomized.json").read_text())
+    assert shipped["config"]["randomize"] is True
+    assert shipped["points"] == doc["points"]
+    # Its subject names the shipped folder, as tracking.json's does.
+    assert shipped["subject"] == json.loads((folder / "eval" / "tracking.json").read_text())["subject"]
+    assert shipped["subject"]["source"] == f"{folder.as_posix()}/checkpoints/latest.pt"
+    assert (folder / "eval" / "tracking_randomized.png").read_bytes() == (run / "eval" /
+                                                                          "tracking_randomized.png").read_bytes()
+    assert "legged-cmorl eval runs/ship-quadruped --randomize" in (folder / "REPRODUCE.md").read_text()
+    (run / "eval" / "tracking_randomized.png").unlink()
+    before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    with pytest.raises(CheckpointError, match=r"tracking_randomized.png.*--randomize"):
+        ship(run, tmp_path / "policies")
+    assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()} == before
+
+
 def test_the_reproduce_command_restates_every_setting_that_differs_from_the_defaults():
     """Parsing the `--set` items back onto today's defaults gives the run's config exactly (flags aside)."""
     from legged_cmorl.runner.config import TrainConfig, apply_overrides, changed_settings
