@@ -221,6 +221,38 @@ def test_one_hot_rows_with_zero_weight_still_forbid_hurting_that_objective():
     assert not np.allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat)  # so it is not plain TRPO
 
 
+def test_without_holding_unweighted_objectives_a_one_hot_step_is_that_objectives_trpo_step_under_the_costs():
+    """The conflicting objective of the test above, its row left out: the natural gradient of g0 alone, to the
+    region's boundary; with an active cost row, the primal reference of the QP without the weight-0 row."""
+    rng = np.random.default_rng(8)
+    d = 10
+    h = spd(rng, d)
+    g0 = rng.normal(size=d)
+    g1 = -0.5 * g0 + 0.5 * rng.normal(size=d)
+    g = np.stack([g0, g1])
+    fvp = matrix_fvp(h - DAMP * np.eye(d))
+
+    def step(b, m, hold):
+        return aggregate(torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor([1.0, 0.0]), fvp, EPS,
+                         3 * d, DAMP, hold_unweighted=hold)
+
+    res = step(np.zeros((0, d)), np.zeros(0), False)
+    nat = np.linalg.solve(h, g0)
+    np.testing.assert_allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat, rtol=1e-6, atol=1e-9)
+    assert res.predicted_objective_change[1] < 0  # g1 is hurt: nothing holds it now
+    assert 1 in res.dropped_rows
+    b = (g0 + 0.5 * rng.normal(size=d))[None]  # the cost rises along g0's natural gradient
+    assert b[0] @ nat > 0
+    m = np.array([-0.3 * float(np.sqrt(2 * EPS * (b[0] @ np.linalg.solve(h, b[0]))))])
+    reference, _ = primal_reference(h, g[:1], b, m, np.array([1.0]))
+    held = step(b, m, True)
+    free = step(b, m, False)
+    np.testing.assert_allclose(free.step.numpy(), reference, rtol=1e-4, atol=1e-7)
+    assert free.predicted_cost_change[0] <= -m[0] + 1e-9
+    assert not np.allclose(free.step.numpy(), res.step.numpy(), atol=1e-6)  # the cost row shaped it
+    assert held.predicted_objective_change[1] >= -1e-10 and not np.allclose(held.step.numpy(), reference, atol=1e-6)
+
+
 @pytest.mark.parametrize("scales", [(1e3, 1.0, 1.0), (1.0, 1e-4, 7.0), (0.01, 50.0, 1e5)])
 def test_scale_invariance(scales):
     h, g, b, m, w = instance(11, 3, 2, 14)
@@ -486,3 +518,22 @@ def test_invariants_hold_on_degenerate_random_instances():
             fixable = (m > 0) & (np.abs(b).sum(1) > 0)
             assert np.all(b[fixable] @ x < 0), seed
     assert {"none", "pareto_stationary", "relaxed_objectives", "min_norm_costs"} <= seen, seen
+
+
+def test_the_trainers_step_rule_takes_hold_unweighted_objectives_from_the_config():
+    """`comoga.hold_unweighted_objectives` reaches the step: the registered rule on the instance above."""
+    from legged_cmorl.algo.comoga_config import ComogaConfig
+    from legged_cmorl.algo.registry import get_algorithm
+
+    rng = np.random.default_rng(8)
+    d = 10
+    h = spd(rng, d)
+    g0 = rng.normal(size=d)
+    g = np.stack([g0, -0.5 * g0 + 0.5 * rng.normal(size=d)])
+    fvp = matrix_fvp(h - DAMP * np.eye(d))
+    nat = np.linalg.solve(h, g0)
+    trpo = np.sqrt(2 * EPS / (g0 @ nat)) * nat
+    for hold in (True, False):
+        rule = get_algorithm("comoga").step_rule(ComogaConfig(hold_unweighted_objectives=hold), torch.zeros(0))
+        res = rule(torch.tensor(g), None, None, [1.0, 0.0], fvp, max_kl=EPS, cg_iters=3 * d, damping=DAMP)
+        assert np.allclose(res.step.numpy(), trpo, rtol=1e-6, atol=1e-9) is not hold

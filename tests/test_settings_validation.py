@@ -98,9 +98,19 @@ _BY_TYPE = {
                                            min_size=1, max_size=3), max_size=2).map(lambda v: json.dumps(v)),
     "dict": st.dictionaries(st.sampled_from(["push_vel", "randomize", "nope"]),
                             st.one_of(st.floats(allow_nan=True), st.booleans()), max_size=2).map(json.dumps),
+    "dict[str, float]": st.dictionaries(st.sampled_from(["foot_contact", "balance", "nope"]),
+                                        st.one_of(st.floats(allow_nan=True), st.booleans()), max_size=2
+                                        ).map(json.dumps),
 }
 _KEY_TYPES = {f"{section.name}.{f.name}": str(f.type) for section in fields(TrainConfig())
               for f in fields(getattr(TrainConfig(), section.name))}
+
+
+def test_every_setting_type_has_a_strategy():
+    """A setting of a new type brings its strategy, so the property below can draw every key."""
+    assert set(_KEY_TYPES.values()) <= set(_BY_TYPE)
+
+
 _ITEM = st.one_of(
     st.sampled_from(sorted(_KEY_TYPES)).flatmap(lambda key: _BY_TYPE[_KEY_TYPES[key]].map(lambda v: f"{key}={v}")),
     st.tuples(st.sampled_from(["comoga", "nonsense", "comoga.max_kl.x", "max_kl", "run.env_overrides.push_vel",

@@ -49,7 +49,7 @@ class AggregateResult:
     kl_quadratic: float  # 1/2 step^T (H + damping I) step, after scaling
     scale: float  # factor applied to reach the trust region (1.0 when inside)
     relaxation: float  # fraction of the objective targets kept (1.0 unless the normal QP was infeasible)
-    dropped_rows: list[int] = field(default_factory=list)  # rows with an exactly zero gradient
+    dropped_rows: list[int] = field(default_factory=list)  # rows with a zero gradient, or with weight 0 left out
 
     def log_dict(self, prefix: str = "comoga/") -> dict[str, float]:
         """Scalars for TensorBoard / metrics.jsonl."""
@@ -122,6 +122,7 @@ def aggregate(
     *,
     cg_rtol: float = 1e-10,
     extend_to_boundary: bool = False,
+    hold_unweighted: bool = True,
 ) -> AggregateResult:
     """The CoMOGA step for one preference.
 
@@ -135,6 +136,8 @@ def aggregate(
     solution asks each objective for only w_i of its best gain, so for a spread-out w it sits deep inside the region
     and learning crawls; the paper's authors also treat the QP's solution as a direction. Off by default: then the
     step is exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
+
+    hold_unweighted: objectives with weight 0 keep their rows g_i^T x >= 0 (the paper's QP); False leaves them out.
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     n_obj = g.shape[0]
@@ -142,7 +145,7 @@ def aggregate(
     cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
-    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl)
+    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, hold_unweighted)
     return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
                        margins=margins if extend_to_boundary else None)
 
@@ -233,7 +236,8 @@ def with_original_changes(res: AggregateResult, g: torch.Tensor, b: torch.Tensor
 
 
 def _rule(settings: Any, multipliers: torch.Tensor) -> Any:
-    return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary)
+    return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary,
+                             hold_unweighted=settings.hold_unweighted_objectives)
 
 
 ALGORITHMS = (Algorithm("comoga", "CoMOGA: conflict-averse aggregation under linearised cost constraints",

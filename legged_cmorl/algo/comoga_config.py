@@ -45,6 +45,9 @@ class ComogaConfig:
     # lengthen each QP step (a direction) to the region boundary, never past a linearised cost constraint
     # (`legged_cmorl.algo.comoga.aggregate`): the minimum-norm step alone sits deep inside the region
     extend_to_boundary: bool = True
+    # an objective whose weight is 0 keeps its QP row g_i^T dtheta >= 0, so no step lowers it (the paper's QP);
+    # False leaves those rows out: the slider's ends then follow their one objective and the costs alone
+    hold_unweighted_objectives: bool = True
     # a group step whose true mean KL from pi_old exceeds ratio * max_kl is halved, at most this many times
     # (TRPO's check: the quadratic model of the KL underestimates large steps)
     kl_backtrack_ratio: float = 1.5

@@ -179,9 +179,11 @@ def plan_step(
     con_margins: np.ndarray,
     preference: np.ndarray,
     max_kl: float,
+    hold_unweighted: bool = True,
 ) -> QPPlan:
     """Solve the CoMOGA QP for one preference from the Gram matrix (see the module docstring). Objectives with
-    w_i = 0 keep their rows g_i^T x >= 0: a step may not hurt any objective."""
+    w_i = 0 keep their rows g_i^T x >= 0 (a step may not hurt any objective, the paper's QP); with
+    `hold_unweighted` False those rows are left out (listed in `dropped_rows`), so the step ignores them."""
     gram = np.asarray(gram, dtype=np.float64)
     margins = np.asarray(con_margins, dtype=np.float64).reshape(-1)
     w = np.asarray(preference, dtype=np.float64).reshape(-1)
@@ -193,10 +195,13 @@ def plan_step(
     recovery = bool(np.any(margins > 0))
     mode = "recovery" if recovery else "normal"
 
-    # Rows that take part: non-zero gradient, and in recovery mode only the costs.
+    # Rows that take part: non-zero gradient, in recovery mode only the costs, and without hold_unweighted only
+    # the objectives with weight > 0.
     used = norms > 0
     if recovery:
         used &= ~is_obj
+    if not hold_unweighted:
+        used[:n_obj] &= w != 0.0
     dropped = [j for j in range(k) if not used[j] and not (recovery and is_obj[j])]
     infeasible = any(j >= n_obj and margins[j - n_obj] > 0 for j in dropped)  # violated cost, zero gradient
 
