@@ -74,7 +74,7 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     assert rows[0].get("reused") is True and "already holds a run" in rows[1]["error"]
     assert doc["settings"] == {"ppo-lag": ["ppo_lag.clip_param=0.3"]}
     assert ("Settings: every method at its defaults and the quadruped's own (iterations=700, "
-            "mirror_augmentation=true); moved by --set: "
+            "mirror_augmentation=true, hold_unweighted_objectives=false); moved by --set: "
             "ppo-lag: ppo_lag.clip_param=0.3."
             in (out / "learn.md").read_text())
 

@@ -18,7 +18,8 @@ EXACT = dict(randomize=False, resample_commands=False)
 # The tasks' published facts (docs/tasks.md), written out independently of the declarations.
 EXPECTED = {
     "quadruped": dict(thresholds=[0.4, 0.025, 0.025], ranges=[[-0.5, 1.5], [-0.3, 0.3], [-0.5, 0.5]],
-                      power_scale_w=100.0, training={"iterations": 700, "mirror_augmentation": True}),
+                      power_scale_w=100.0,
+                      training={"iterations": 700, "mirror_augmentation": True, "hold_unweighted_objectives": False}),
     "biped": dict(thresholds=[0.4, 0.025, 0.025], ranges=[[-0.5, 1.0], [0.0, 0.0], [-0.5, 0.5]], power_scale_w=200.0,
                   training={"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.5}),
 }

@@ -46,10 +46,13 @@ def test_each_task_trains_its_recipe() -> None:
     biped = build_config(_train_args("--task", "biped"))
     assert (biped.run.iterations, biped.comoga.warmup_iterations, biped.comoga.cost_margin) == (500, 300, 0.5)
     quadruped, plain = build_config(_train_args()), TrainConfig()
-    assert (quadruped.run.iterations, quadruped.comoga.mirror_augmentation) == (700, True)  # its recipe
+    recipe = (quadruped.run.iterations, quadruped.comoga.mirror_augmentation,
+              quadruped.comoga.hold_unweighted_objectives)
+    assert recipe == (700, True, False)  # its recipe
     assert build_config(_train_args("--task", "quadruped", "--algo", "ls")).comoga == quadruped.comoga
     quadruped.run.iterations = plain.run.iterations
     quadruped.comoga.mirror_augmentation = plain.comoga.mirror_augmentation
+    quadruped.comoga.hold_unweighted_objectives = plain.comoga.hold_unweighted_objectives
     assert quadruped.to_dict() == plain.to_dict()
     # the task named through --set gets its defaults as well as through --task
     assert build_config(_train_args("--set", "run.task=biped")).comoga.warmup_iterations == 300
@@ -79,7 +82,8 @@ def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
     assert (default_iterations("quadruped"), default_iterations("biped")) == (700, 500)
     assert expected_changes("ls", [], "biped") == {"comoga.cost_margin=0.5", "comoga.warmup_iterations=300"}
     assert expected_changes("ppo-lag", [], "biped") == {"ppo_lag.cost_margin=0.5"}
-    assert expected_changes("ls", [], "quadruped") == {"comoga.mirror_augmentation=true"}
+    assert expected_changes("ls", [], "quadruped") == {"comoga.mirror_augmentation=true",
+                                                        "comoga.hold_unweighted_objectives=false"}
     # a --set on top of the recipe, and one restating it, validate against the task's configs
     assert method_settings(["ls", "ppo-lag"], ["cost_margin=0.3"], "biped") == {"ls": ["cost_margin=0.3"],
                                                                              "ppo-lag": ["cost_margin=0.3"]}

@@ -119,8 +119,10 @@ TASKS: dict[str, TaskSpec] = _table(
                                stand_fraction=0.1, resample_s=5.0),
         # Forward walking is learned in the first 350 iterations; backward, sideways and slow commands take the
         # next 350. Fitting each state's mirror image too (the robot is its own) evens out the gait's left and
-        # right and tracks sideways and backward more closely on every seed (docs/results.md, "Tracking").
-        training={"iterations": 700, "mirror_augmentation": True},
+        # right and tracks sideways and backward more closely on every seed. The slider's ends drop the QP row of
+        # their weight-0 objective: the velocity end then tracks without having to save energy at every step
+        # (within 0.1 m/s on every seed; docs/results.md, "Tracking").
+        training={"iterations": 700, "mirror_augmentation": True, "hold_unweighted_objectives": False},
     ),
     TaskSpec(
         name="biped",
