@@ -207,29 +207,29 @@ def test_one_hot_without_conflict_is_the_trpo_step():
     assert res.predicted_objective_change[1] > 0
 
 
-def test_one_hot_rows_with_zero_weight_still_forbid_hurting_that_objective():
+def conflicting_pair(d: int = 10):
+    """(rng, H, [g0; g1], g0's TRPO step) with g1 conflicting with g0 in the H^-1 metric; rng goes on drawing."""
     rng = np.random.default_rng(8)
-    d = 10
     h = spd(rng, d)
     g0 = rng.normal(size=d)
-    g1 = -0.5 * g0 + 0.5 * rng.normal(size=d)  # conflicts with g0
-    g = np.stack([g0, g1])
+    g1 = -0.5 * g0 + 0.5 * rng.normal(size=d)
     assert g1 @ np.linalg.solve(h, g0) < 0
-    res = run(h, g, np.zeros((0, d)), np.zeros(0), np.array([1.0, 0.0]))
-    assert res.predicted_objective_change[1] >= -1e-10
     nat = np.linalg.solve(h, g0)
-    assert not np.allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat)  # so it is not plain TRPO
+    return rng, h, np.stack([g0, g1]), np.sqrt(2 * EPS / (g0 @ nat)) * nat
+
+
+def test_one_hot_rows_with_zero_weight_still_forbid_hurting_that_objective():
+    _, h, g, trpo = conflicting_pair()
+    res = run(h, g, np.zeros((0, 10)), np.zeros(0), np.array([1.0, 0.0]))
+    assert res.predicted_objective_change[1] >= -1e-10
+    assert not np.allclose(res.step.numpy(), trpo)  # so it is not plain TRPO
 
 
 def test_without_holding_unweighted_objectives_a_one_hot_step_is_that_objectives_trpo_step_under_the_costs():
     """The conflicting objective of the test above, its row left out: the natural gradient of g0 alone, to the
     region's boundary; with an active cost row, the primal reference of the QP without the weight-0 row."""
-    rng = np.random.default_rng(8)
     d = 10
-    h = spd(rng, d)
-    g0 = rng.normal(size=d)
-    g1 = -0.5 * g0 + 0.5 * rng.normal(size=d)
-    g = np.stack([g0, g1])
+    rng, h, g, trpo = conflicting_pair(d)
     fvp = matrix_fvp(h - DAMP * np.eye(d))
 
     def step(b, m, hold):
@@ -237,12 +237,11 @@ def test_without_holding_unweighted_objectives_a_one_hot_step_is_that_objectives
                          3 * d, DAMP, hold_unweighted=hold)
 
     res = step(np.zeros((0, d)), np.zeros(0), False)
-    nat = np.linalg.solve(h, g0)
-    np.testing.assert_allclose(res.step.numpy(), np.sqrt(2 * EPS / (g0 @ nat)) * nat, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(res.step.numpy(), trpo, rtol=1e-6, atol=1e-9)
     assert res.predicted_objective_change[1] < 0  # g1 is hurt: nothing holds it now
     assert 1 in res.dropped_rows
-    b = (g0 + 0.5 * rng.normal(size=d))[None]  # the cost rises along g0's natural gradient
-    assert b[0] @ nat > 0
+    b = (g[0] + 0.5 * rng.normal(size=d))[None]  # the cost rises along g0's natural gradient
+    assert b[0] @ trpo > 0
     m = np.array([-0.3 * float(np.sqrt(2 * EPS * (b[0] @ np.linalg.solve(h, b[0]))))])
     reference, _ = primal_reference(h, g[:1], b, m, np.array([1.0]))
     held = step(b, m, True)
@@ -521,18 +520,13 @@ def test_invariants_hold_on_degenerate_random_instances():
 
 
 def test_the_trainers_step_rule_takes_hold_unweighted_objectives_from_the_config():
-    """`comoga.hold_unweighted_objectives` reaches the step: the registered rule on the instance above."""
+    """`comoga.hold_unweighted_objectives` reaches the step: the registered rule on `conflicting_pair`."""
     from legged_cmorl.algo.comoga_config import ComogaConfig
     from legged_cmorl.algo.registry import get_algorithm
 
-    rng = np.random.default_rng(8)
     d = 10
-    h = spd(rng, d)
-    g0 = rng.normal(size=d)
-    g = np.stack([g0, -0.5 * g0 + 0.5 * rng.normal(size=d)])
+    _, h, g, trpo = conflicting_pair(d)
     fvp = matrix_fvp(h - DAMP * np.eye(d))
-    nat = np.linalg.solve(h, g0)
-    trpo = np.sqrt(2 * EPS / (g0 @ nat)) * nat
     for hold in (True, False):
         rule = get_algorithm("comoga").step_rule(ComogaConfig(hold_unweighted_objectives=hold), torch.zeros(0))
         res = rule(torch.tensor(g), None, None, [1.0, 0.0], fvp, max_kl=EPS, cg_iters=3 * d, damping=DAMP)
