@@ -49,15 +49,16 @@ class BatchedMatrixFVP:
         return v @ self.h
 
 
-def primal_reference(h, g, b, m, w, eps=EPS):
-    """Eq. 5 (normal) / Eq. 6 (recovery) in the primal with SLSQP, then the shrink onto 1/2 x^T H x <= eps."""
+def primal_reference(h, g, b, m, w, eps=EPS, keep_objectives=False):
+    """Eq. 5 (normal) / Eq. 6 (recovery) in the primal with SLSQP, then the shrink onto 1/2 x^T H x <= eps;
+    `keep_objectives`: Eq. 5 whatever the margins (the recovery step with the objective rows kept)."""
     d = h.shape[0]
     hinv = np.linalg.inv(h)
     e = np.sqrt(2 * eps * np.einsum("id,de,ie->i", g, hinv, g))
     root = np.sqrt(2 * eps)  # solve for z = x / sqrt(2 eps): the same problem in units where |z| ~ 1
     cons = []
     recovery = np.any(m > 0)
-    if not recovery:
+    if not recovery or keep_objectives:
         for i in range(g.shape[0]):
             cons.append({"type": "ineq", "fun": lambda z, i=i: g[i] @ z - w[i] * e[i] / root,
                          "jac": lambda z, i=i: g[i]})
@@ -76,11 +77,12 @@ def primal_reference(h, g, b, m, w, eps=EPS):
     return x, recovery
 
 
-def run(h, g, b, m, w, fvp=None, cg_iters=None):
+def run(h, g, b, m, w, fvp=None, cg_iters=None, **options):
     d = h.shape[0]
     fvp = fvp or matrix_fvp(h - DAMP * np.eye(d))
     return aggregate(
-        torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor(w), fvp, EPS, cg_iters or 3 * d, DAMP
+        torch.tensor(g), torch.tensor(b), torch.tensor(m), torch.tensor(w), fvp, EPS, cg_iters or 3 * d, DAMP,
+        **options,
     )
 
 
@@ -274,6 +276,108 @@ def test_recovery_decreases_every_violated_cost(seed):
     assert res.mode == "recovery"
     assert np.all(res.predicted_cost_change[m > 0] < 0)
     assert res.objective_multipliers.tolist() == [0.0, 0.0]  # objectives play no part in recovery
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Recovery with the objective rows kept (comoga.recovery_objectives)
+# --------------------------------------------------------------------------------------------------------------------
+def region_norm(h, r):
+    """sqrt(2 eps r^T H^-1 r): the most a step inside the region can change r^T x."""
+    return float(np.sqrt(2 * EPS * r @ np.linalg.solve(h, r)))
+
+
+def largest_target_share(h, g, b, m, w):
+    """Brute-force reference: max t in [0, 1] such that some x with 1/2 x^T H x <= eps meets g_i^T x >= t w_i e_i
+    and b_k^T x <= -m_k (SLSQP over (z, t), x = sqrt(2 eps) z)."""
+    d = h.shape[0]
+    e = np.array([region_norm(h, gi) for gi in g])
+    root = np.sqrt(2 * EPS)
+    cons = [{"type": "ineq", "fun": lambda v: 1.0 - v[:d] @ h @ v[:d]}]
+    cons += [{"type": "ineq", "fun": lambda v, i=i: g[i] @ v[:d] - v[d] * w[i] * e[i] / root} for i in range(len(g))]
+    cons += [{"type": "ineq", "fun": lambda v, k=k: -m[k] / root - b[k] @ v[:d]} for k in range(len(b))]
+    res = minimize(lambda v: -v[d], np.zeros(d + 1), constraints=cons, bounds=[(None, None)] * d + [(0.0, 1.0)],
+                   method="SLSQP", options={"ftol": 1e-13, "maxiter": 2000})
+    assert res.success, res.message
+    return float(res.x[d])
+
+
+def recovery_instance(seed: int, share: float):
+    """Two objectives, a cost violated by `share` of what the region can lower it by, one satisfied cost."""
+    rng = np.random.default_rng(300 + seed)
+    d = 12
+    h = spd(rng, d)
+    g = rng.normal(size=(2, d))
+    b = rng.normal(size=(2, d))
+    b[0] -= 0.5 * g[0]  # lowering the violated cost helps objective 0 a little, so the rows are not orthogonal
+    m = np.array([share * region_norm(h, b[0]), -0.5 * region_norm(h, b[1])])
+    return h, g, b, m, np.array([0.7, 0.3])
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("share", [0.05, 0.3, 0.7])
+def test_recovery_keeping_objectives_gives_them_what_the_region_has_left(seed, share):
+    """A violated cost with the objectives kept: the largest share t of the objectives' targets that fits the
+    region beside restoring every cost row (brute-force reference), and the minimum-norm step there (primal
+    reference); the violated cost falls back to its threshold, to first order, and every objective rises."""
+    h, g, b, m, w = recovery_instance(seed, share)
+    t = largest_target_share(h, g, b, m, w)
+    reference, recovery = primal_reference(h, g, b, m, t * w, keep_objectives=True)
+    res = run(h, g, b, m, w, recovery_objectives=True)
+    assert recovery and res.mode == "recovery" and not res.infeasible and res.fallback == "none"
+    assert res.relaxation == pytest.approx(t, abs=1e-5)
+    np.testing.assert_allclose(res.step.numpy(), reference, atol=1e-4 * np.abs(reference).max(), rtol=1e-3)
+    assert res.predicted_cost_change[0] <= -m[0] * (1 - 1e-6)
+    assert np.all(res.predicted_objective_change > 0)
+    if t < 1 - 1e-4:
+        assert res.kl_quadratic == pytest.approx(EPS, rel=1e-5)  # the region is used up
+    paper = run(h, g, b, m, w)
+    assert paper.objective_multipliers.tolist() == [0.0, 0.0]
+    assert not np.allclose(paper.step.numpy(), res.step.numpy(), atol=1e-6)
+
+
+def test_recovery_keeping_objectives_cases_cover_full_partial_and_no_share():
+    """The instances above take every branch of the bisection, or the comparison proves less than it seems."""
+    shares = {largest_target_share(*recovery_instance(seed, share)) for seed in range(4) for share in (0.05, 0.7)}
+    assert max(shares) == pytest.approx(1.0) and any(0.01 < t < 0.99 for t in shares), shares
+
+
+def test_recovery_keeping_objectives_is_the_papers_step_where_the_recovery_needs_the_whole_region():
+    """A violation larger than the region can undo: no room for the objectives, so the paper's recovery step."""
+    h, g, b, m, w = recovery_instance(0, 1.5)
+    res = run(h, g, b, m, w, recovery_objectives=True)
+    paper = run(h, g, b, m, w)
+    assert res.mode == paper.mode == "recovery" and paper.fallback == "none"
+    assert res.fallback == "costs_only" and res.relaxation == 0.0 and not res.infeasible
+    np.testing.assert_allclose(res.step.numpy(), paper.step.numpy(), rtol=1e-9, atol=1e-12)
+    assert res.predicted_cost_change[0] < 0
+
+
+def test_recovery_keeping_objectives_holds_the_invariants_on_degenerate_instances():
+    """Whatever path: finite and inside the region; where the objectives were kept (fallback "none") no objective
+    falls and every cost row with a gradient holds (each violated cost back to its threshold, to first order);
+    otherwise the paper's step or its fallbacks."""
+    seen = set()
+    for seed in range(150):
+        h, g, b, m, w = _degenerate_instance(seed)
+        if not np.any(m > 0):
+            continue
+        res = run(h, g, b, m, w, recovery_objectives=True)
+        paper = run(h, g, b, m, w)
+        x = res.step.numpy()
+        seen.add(res.fallback)
+        assert res.mode == "recovery" and 0.0 <= res.relaxation <= 1.0, seed
+        assert np.all(np.isfinite(x)) and 0.5 * x @ h @ x <= EPS * (1 + 1e-6), seed
+        if res.fallback == "none":
+            has_gradient = np.abs(b).sum(1) > 0
+            # relative to the step, and to the most the region can change each objective (e_i): a step of
+            # rounding size (t = 0 at a Pareto-stationary point) points anywhere
+            tol = 1e-8 * (np.linalg.norm(g, axis=1) * np.linalg.norm(x) + [region_norm(h, gi) for gi in g]) + 1e-12
+            assert np.all(g @ x >= -tol), seed
+            bound = -m + 1e-6 * (1 + np.abs(m))
+            assert np.all((b @ x)[has_gradient] <= bound[has_gradient]), seed
+        else:
+            np.testing.assert_allclose(x, paper.step.numpy(), rtol=1e-9, atol=1e-12)
+    assert {"none", "costs_only"} <= seen, seen
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -531,3 +635,18 @@ def test_the_trainers_step_rule_takes_hold_unweighted_objectives_from_the_config
         rule = get_algorithm("comoga").step_rule(ComogaConfig(hold_unweighted_objectives=hold), torch.zeros(0))
         res = rule(torch.tensor(g), None, None, [1.0, 0.0], fvp, max_kl=EPS, cg_iters=3 * d, damping=DAMP)
         assert np.allclose(res.step.numpy(), trpo, rtol=1e-6, atol=1e-9) is not hold
+
+
+def test_the_trainers_step_rule_takes_recovery_objectives_from_the_config():
+    """`comoga.recovery_objectives` reaches the step: with a violated cost the objectives get multipliers only
+    when it is on."""
+    from legged_cmorl.algo.comoga_config import ComogaConfig
+    from legged_cmorl.algo.registry import get_algorithm
+
+    h, g, b, m, w = recovery_instance(0, 0.3)
+    fvp = matrix_fvp(h - DAMP * np.eye(h.shape[0]))
+    for keep in (True, False):
+        rule = get_algorithm("comoga").step_rule(ComogaConfig(recovery_objectives=keep), torch.zeros(0))
+        res = rule(torch.tensor(g), torch.tensor(b), torch.tensor(m), w.tolist(), fvp, max_kl=EPS,
+                   cg_iters=3 * h.shape[0], damping=DAMP)
+        assert res.mode == "recovery" and bool(np.all(res.objective_multipliers > 0)) is keep

@@ -35,7 +35,8 @@ class AggregateResult:
     step: torch.Tensor  # [D], add to the flat parameters
     mode: str  # "normal" (Eq. 5) or "recovery" (Eq. 6)
     infeasible: bool  # the linearised QP had no solution; see `fallback`
-    fallback: str  # "none", "relaxed_objectives", "pareto_stationary", "min_norm_costs", "violation_sum", "zero"
+    # "none", "relaxed_objectives", "pareto_stationary", "costs_only", "min_norm_costs", "violation_sum", "zero"
+    fallback: str
     objective_multipliers: np.ndarray  # [N]
     cost_multipliers: np.ndarray  # [M]
     qp_status: str
@@ -48,7 +49,9 @@ class AggregateResult:
     predicted_cost_change: np.ndarray  # [M], b_k^T step
     kl_quadratic: float  # 1/2 step^T (H + damping I) step, after scaling
     scale: float  # factor applied to reach the trust region (1.0 when inside)
-    relaxation: float  # fraction of the objective targets kept (1.0 unless the normal QP was infeasible)
+    # fraction of the objective targets kept: 1.0 unless the normal QP was infeasible or a recovery step kept the
+    # objectives (`dual_qp.plan_step(recovery_objectives=True)`)
+    relaxation: float
     dropped_rows: list[int] = field(default_factory=list)  # rows with a zero gradient, or with weight 0 left out
 
     def log_dict(self, prefix: str = "comoga/") -> dict[str, float]:
@@ -123,6 +126,7 @@ def aggregate(
     cg_rtol: float = 1e-10,
     extend_to_boundary: bool = False,
     hold_unweighted: bool = True,
+    recovery_objectives: bool = False,
 ) -> AggregateResult:
     """The CoMOGA step for one preference.
 
@@ -138,6 +142,8 @@ def aggregate(
     step is exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
 
     hold_unweighted: objectives with weight 0 keep their rows g_i^T x >= 0 (the paper's QP); False leaves them out.
+    recovery_objectives: a violated cost keeps the objective rows, at the largest share of their targets that fits
+    the region beside the recovery (False: the paper's recovery step, the cost rows alone; `dual_qp.plan_step`).
     """
     g, b, margins, w = validate_inputs(obj_grads, con_grads, con_margins, preference, max_kl, cg_iters, damping)
     n_obj = g.shape[0]
@@ -145,7 +151,7 @@ def aggregate(
     cg = solve_many(fisher_vp, rows, int(cg_iters), float(damping), cg_rtol)
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
-    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, hold_unweighted)
+    plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, hold_unweighted, recovery_objectives)
     return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
                        margins=margins if extend_to_boundary else None)
 
@@ -237,7 +243,8 @@ def with_original_changes(res: AggregateResult, g: torch.Tensor, b: torch.Tensor
 
 def _rule(settings: Any, multipliers: torch.Tensor) -> Any:
     return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary,
-                             hold_unweighted=settings.hold_unweighted_objectives)
+                             hold_unweighted=settings.hold_unweighted_objectives,
+                             recovery_objectives=settings.recovery_objectives)
 
 
 ALGORITHMS = (Algorithm("comoga", "CoMOGA: conflict-averse aggregation under linearised cost constraints",

@@ -48,6 +48,10 @@ class ComogaConfig:
     # an objective whose weight is 0 keeps its QP row g_i^T dtheta >= 0, so no step lowers it (the paper's QP);
     # False leaves those rows out: the slider's ends then follow their one objective and the costs alone
     hold_unweighted_objectives: bool = True
+    # while a constraint is violated the step still brings every violated cost back to its threshold (to first
+    # order) and spends what the trust region has left on the objectives; False: the paper's recovery step, the
+    # cost rows alone, which ignores the objectives
+    recovery_objectives: bool = False
     # a group step whose true mean KL from pi_old exceeds ratio * max_kl is halved, at most this many times
     # (TRPO's check: the quadratic model of the KL underestimates large steps)
     kl_backtrack_ratio: float = 1.5

@@ -31,10 +31,17 @@ LP over the row space):
   boundary ("min_norm_costs"). If that point is (numerically) zero no direction decreases all violated costs
   (Gordan), so descend the sum of squared violations, each in units of what the region can change that cost
   ("violation_sum").
+
+With `recovery_objectives` a violated cost keeps the objectives (`_recovery_with_objectives`): every cost row as
+posed, so each violated cost returns to its threshold to first order, and the objective rows at targets t w_i with
+the largest t in [0, 1] (bisection) whose minimum-norm solution still fits the region (nu^T Q nu <= 1, i.e.
+1/2 x^T H x <= eps): the recovery takes what it needs of the region and the objectives get the rest. Where even
+t = 0 does not fit, the step is the paper's recovery step ("costs_only").
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -44,6 +51,7 @@ from scipy.optimize import linprog
 
 _FEAS_TOL = 1e-6  # relative row violation accepted from the solver (rows are unit-normalised)
 _ZERO_T = 1e-9  # t* below this: no conflict-averse direction exists
+_BISECTIONS = 30  # halvings of t in a recovery step that keeps the objectives: t to within 1e-9
 
 
 @dataclass
@@ -56,11 +64,14 @@ class QPPlan:
     multipliers: np.ndarray
     mode: str  # "normal" | "recovery"
     infeasible: bool
-    fallback: str  # "none" | "relaxed_objectives" | "pareto_stationary" | "min_norm_costs" | "violation_sum" | "zero"
+    # "none" | "relaxed_objectives" | "pareto_stationary" | "costs_only" | "min_norm_costs" | "violation_sum" | "zero"
+    fallback: str
     status: str  # piqp status of the dual solve (or of the fallback's QP)
     solve_time: float  # seconds in piqp (setup + solve), summed over the solves made
     iterations: int
-    relaxation: float  # t used for the objective targets (1.0 unless relaxed)
+    # t used for the objective targets (1.0 unless relaxed); a recovery step with `recovery_objectives`: the share
+    # of the targets the region holds beside the recovery (0.0 for the paper's step)
+    relaxation: float
     kl_estimate: float  # 1/2 x^T H x of the unscaled step, from the Gram matrix
     dropped_rows: list[int] = field(default_factory=list)
 
@@ -180,14 +191,19 @@ def plan_step(
     preference: np.ndarray,
     max_kl: float,
     hold_unweighted: bool = True,
+    recovery_objectives: bool = False,
 ) -> QPPlan:
     """Solve the CoMOGA QP for one preference from the Gram matrix (see the module docstring). Objectives with
     w_i = 0 keep their rows g_i^T x >= 0 (a step may not hurt any objective, the paper's QP); with
-    `hold_unweighted` False those rows are left out (listed in `dropped_rows`), so the step ignores them."""
+    `hold_unweighted` False those rows are left out (listed in `dropped_rows`), so the step ignores them. With
+    `recovery_objectives` a violated cost keeps the objectives' rows, at the share of their targets that the region
+    has left after the recovery (`relaxation`)."""
     gram = np.asarray(gram, dtype=np.float64)
     margins = np.asarray(con_margins, dtype=np.float64).reshape(-1)
     w = np.asarray(preference, dtype=np.float64).reshape(-1)
     validate_reduced(gram, num_objectives, margins, w)
+    if recovery_objectives and np.any(margins > 0):
+        return _recovery_with_objectives(gram, num_objectives, margins, w, max_kl, hold_unweighted)
     n_obj, k = num_objectives, gram.shape[0]
     root = np.sqrt(2.0 * max_kl)
     norms = np.sqrt(np.clip(np.diag(gram), 0.0, None))
@@ -248,11 +264,7 @@ def plan_step(
                 total_time += elapsed
                 total_iters += iters
 
-    # Back to the original rows: y = -sum_j nu_j B_j H^-1 / ..., x = sqrt(2 eps) y, B_j = sign_j r_j / n_j.
-    coefficients = np.zeros(k)
-    multipliers = np.zeros(k)
-    coefficients[idx] = -root * signs * nu / norms[idx]
-    multipliers[idx] = root * nu / norms[idx]
+    coefficients, multipliers = _original_units(nu, idx, signs, norms, root, k)
     kl_estimate = float(max_kl * nu @ Q @ nu)
     return QPPlan(
         coefficients=coefficients,
@@ -266,6 +278,87 @@ def plan_step(
         relaxation=relaxation,
         kl_estimate=kl_estimate,
         dropped_rows=dropped,
+    )
+
+
+def _original_units(nu: np.ndarray, idx: np.ndarray, signs: np.ndarray, norms: np.ndarray, root: float,
+                    k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(coefficients, multipliers) [K] of the dual point `nu` on the rows `idx`: y = -sum_j nu_j H^-1 B_j,
+    x = sqrt(2 eps) y, B_j = sign_j r_j / n_j."""
+    coefficients = np.zeros(k)
+    multipliers = np.zeros(k)
+    coefficients[idx] = -root * signs * nu / norms[idx]
+    multipliers[idx] = root * nu / norms[idx]
+    return coefficients, multipliers
+
+
+def _recovery_with_objectives(gram: np.ndarray, n_obj: int, margins: np.ndarray, w: np.ndarray, max_kl: float,
+                              hold_unweighted: bool) -> QPPlan:
+    """A recovery step that keeps the objectives (module docstring): the largest t in [0, 1] whose problem, every
+    cost row with the objective rows at targets t w_i, has a minimum-norm solution inside the region; the paper's
+    recovery step where t = 0 does not fit, or where that step itself falls back (violated costs that no direction
+    lowers together)."""
+    costs_only = plan_step(gram, n_obj, margins, w, max_kl, hold_unweighted)
+    k = gram.shape[0]
+    root = np.sqrt(2.0 * max_kl)
+    norms = np.sqrt(np.clip(np.diag(gram), 0.0, None))
+    is_obj = np.arange(k) < n_obj
+    used = norms > 0
+    if not hold_unweighted:
+        used[:n_obj] &= w != 0.0
+    idx = np.flatnonzero(used)
+    objective_rows = is_obj[idx]
+    if costs_only.fallback != "none" or idx.size == 0:
+        return costs_only
+    signs = np.where(objective_rows, -1.0, 1.0)
+    Q = _psd(signs[:, None] * gram[np.ix_(idx, idx)] / np.outer(norms[idx], norms[idx]) * signs[None, :])
+    targets = np.where(objective_rows, w[np.minimum(idx, n_obj - 1)], 0.0)
+    cost_h = np.zeros(idx.size)
+    cost_h[~objective_rows] = -margins[idx[~objective_rows] - n_obj] / (norms[idx[~objective_rows]] * root)
+    spent = {"time": costs_only.solve_time, "iters": costs_only.iterations, "status": costs_only.status}
+
+    def fitting(t: float) -> np.ndarray | None:
+        """The dual point at targets t w, if it solved and its step fits the region; else None."""
+        lam, status, elapsed, iters, ok = _solve_rows(Q, cost_h - t * targets)
+        spent["time"] += elapsed
+        spent["iters"] += iters
+        if not (ok and float(lam @ Q @ lam) <= 1.0 + _FEAS_TOL):
+            return None
+        spent["status"] = status  # the status of the solve the step comes from
+        return lam
+
+    nu = fitting(0.0)
+    if nu is None:
+        return dataclasses.replace(costs_only, fallback="costs_only" if costs_only.fallback == "none"
+                                   else costs_only.fallback, relaxation=0.0, solve_time=spent["time"],
+                                   iterations=spent["iters"])
+    t = 1.0
+    full = fitting(1.0)
+    if full is not None:
+        nu = full
+    else:
+        low, high = 0.0, 1.0
+        for _ in range(_BISECTIONS):  # the minimum norm grows with t: the targets only tighten the rows
+            mid = 0.5 * (low + high)
+            candidate = fitting(mid)
+            if candidate is None:
+                high = mid
+            else:
+                low, nu = mid, candidate
+        t = low
+    coefficients, multipliers = _original_units(nu, idx, signs, norms, root, k)
+    return QPPlan(
+        coefficients=coefficients,
+        multipliers=multipliers,
+        mode="recovery",
+        infeasible=costs_only.infeasible,  # a violated cost without gradient, as in the paper's step
+        fallback="none",
+        status=spent["status"],
+        solve_time=spent["time"],
+        iterations=spent["iters"],
+        relaxation=t,
+        kl_estimate=float(max_kl * nu @ Q @ nu),
+        dropped_rows=[j for j in range(k) if not used[j]],
     )
 
 
