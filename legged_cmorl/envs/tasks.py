@@ -136,7 +136,9 @@ TASKS: dict[str, TaskSpec] = _table(
         # (a 300-iteration warm-up of 500). Training against half of every threshold (cost_margin 0.5) holds the
         # feet to the gait clock closely (foot contact 0.2 rather than 0.32): with the looser 0.8 d the biped
         # met the clock by marching in place and did not walk (docs/results.md, "The biped: what holds it back").
-        # The mirror-image fit stays off: with it one of three seeds stopped walking (docs/results.md).
+        # The mirror-image fit stays off: with it one of three seeds stopped walking. The weight-0 rows stay in
+        # the QP: left out, one seed of three walked faster, none backward, and more robots fell when pushed
+        # (docs/results.md).
         training={"iterations": 500, "warmup_iterations": 300, "cost_margin": 0.5},
     ),
 )
