@@ -213,21 +213,15 @@ def plan_step(
 
     # Rows that take part: non-zero gradient, in recovery mode only the costs, and without hold_unweighted only
     # the objectives with weight > 0.
-    used = norms > 0
+    used = _rows_used(norms, n_obj, w, hold_unweighted)
     if recovery:
         used &= ~is_obj
-    if not hold_unweighted:
-        used[:n_obj] &= w != 0.0
     dropped = [j for j in range(k) if not used[j] and not (recovery and is_obj[j])]
     infeasible = any(j >= n_obj and margins[j - n_obj] > 0 for j in dropped)  # violated cost, zero gradient
 
-    idx = np.flatnonzero(used)
-    signs = np.where(is_obj[idx], -1.0, 1.0)  # B rows: -g_i (so g_i^T x >= ... becomes <=) and +b_k
-    unit = gram[np.ix_(idx, idx)] / np.outer(norms[idx], norms[idx])
-    Q = _psd(signs[:, None] * unit * signs[None, :])
-    h = np.where(is_obj[idx], -w[np.minimum(idx, n_obj - 1)], 0.0)
+    idx, signs, Q, targets, cost_h = _normalised_rows(gram, norms, used, n_obj, margins, w, root)
     cost_rows = ~is_obj[idx]
-    h[cost_rows] = -margins[idx[cost_rows] - n_obj] / (norms[idx[cost_rows]] * root)
+    h = np.where(cost_rows, cost_h, -targets)
 
     total_time, total_iters, status = 0.0, 0, "PIQP_SOLVED"
     fallback, relaxation = "none", 1.0
@@ -239,7 +233,7 @@ def plan_step(
         if ok:
             nu = lam
         else:
-            relax = np.where(is_obj[idx], w[np.minimum(idx, n_obj - 1)], 0.0)
+            relax = targets
             if recovery:
                 violated = cost_rows & (h < 0)
                 relax = np.where(violated, -h, 0.0)
@@ -281,6 +275,30 @@ def plan_step(
     )
 
 
+def _rows_used(norms: np.ndarray, n_obj: int, w: np.ndarray, hold_unweighted: bool) -> np.ndarray:
+    """[K] bool: rows with a non-zero gradient, and without `hold_unweighted` only the objectives with w_i > 0."""
+    used = norms > 0
+    if not hold_unweighted:
+        used[:n_obj] &= w != 0.0
+    return used
+
+
+def _normalised_rows(gram: np.ndarray, norms: np.ndarray, used: np.ndarray, n_obj: int, margins: np.ndarray,
+                     w: np.ndarray, root: float) -> tuple[np.ndarray, ...]:
+    """The rows `used` in the dimensionless form B y <= h (module docstring): (idx, signs, Q = B H^-1 B^T, the
+    objective rows' targets w_i (0 on cost rows), the cost rows' h_k = -m_k / (n_k sqrt(2 eps)) (0 on objective
+    rows)); an objective row's h is -target."""
+    idx = np.flatnonzero(used)
+    objective_rows = idx < n_obj
+    signs = np.where(objective_rows, -1.0, 1.0)  # B rows: -g_i (so g_i^T x >= ... becomes <=) and +b_k
+    unit = gram[np.ix_(idx, idx)] / np.outer(norms[idx], norms[idx])
+    Q = _psd(signs[:, None] * unit * signs[None, :])
+    targets = np.where(objective_rows, w[np.minimum(idx, n_obj - 1)], 0.0)
+    cost_h = np.zeros(idx.size)
+    cost_h[~objective_rows] = -margins[idx[~objective_rows] - n_obj] / (norms[idx[~objective_rows]] * root)
+    return idx, signs, Q, targets, cost_h
+
+
 def _original_units(nu: np.ndarray, idx: np.ndarray, signs: np.ndarray, norms: np.ndarray, root: float,
                     k: int) -> tuple[np.ndarray, np.ndarray]:
     """(coefficients, multipliers) [K] of the dual point `nu` on the rows `idx`: y = -sum_j nu_j H^-1 B_j,
@@ -302,24 +320,15 @@ def _recovery_with_objectives(gram: np.ndarray, n_obj: int, margins: np.ndarray,
     k = gram.shape[0]
     root = np.sqrt(2.0 * max_kl)
     norms = np.sqrt(np.clip(np.diag(gram), 0.0, None))
-    is_obj = np.arange(k) < n_obj
-    used = norms > 0
-    if not hold_unweighted:
-        used[:n_obj] &= w != 0.0
-    idx = np.flatnonzero(used)
-    objective_rows = is_obj[idx]
-    if costs_only.fallback != "none" or idx.size == 0:
+    used = _rows_used(norms, n_obj, w, hold_unweighted)
+    if costs_only.fallback != "none" or not used.any():
         return costs_only
-    signs = np.where(objective_rows, -1.0, 1.0)
-    Q = _psd(signs[:, None] * gram[np.ix_(idx, idx)] / np.outer(norms[idx], norms[idx]) * signs[None, :])
-    targets = np.where(objective_rows, w[np.minimum(idx, n_obj - 1)], 0.0)
-    cost_h = np.zeros(idx.size)
-    cost_h[~objective_rows] = -margins[idx[~objective_rows] - n_obj] / (norms[idx[~objective_rows]] * root)
+    idx, signs, Q, targets, cost_h = _normalised_rows(gram, norms, used, n_obj, margins, w, root)
     spent = {"time": costs_only.solve_time, "iters": costs_only.iterations, "status": costs_only.status}
 
     def fitting(t: float) -> np.ndarray | None:
         """The dual point at targets t w, if it solved and its step fits the region; else None."""
-        lam, status, elapsed, iters, ok = _solve_rows(Q, cost_h - t * targets)
+        lam, status, elapsed, iters, ok = _solve_rows(Q, cost_h - t * targets)  # objective rows: -t w_i
         spent["time"] += elapsed
         spent["iters"] += iters
         if not (ok and float(lam @ Q @ lam) <= 1.0 + _FEAS_TOL):
