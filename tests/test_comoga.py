@@ -77,6 +77,11 @@ def primal_reference(h, g, b, m, w, eps=EPS, keep_objectives=False):
     return x, recovery
 
 
+def region_norm(h, r):
+    """sqrt(2 eps r^T H^-1 r): the most a step inside the region can change r^T x."""
+    return float(np.sqrt(2 * EPS * r @ np.linalg.solve(h, r)))
+
+
 def run(h, g, b, m, w, fvp=None, cg_iters=None, **options):
     d = h.shape[0]
     fvp = fvp or matrix_fvp(h - DAMP * np.eye(d))
@@ -244,7 +249,7 @@ def test_without_holding_unweighted_objectives_a_one_hot_step_is_that_objectives
     assert 1 in res.dropped_rows
     b = (g[0] + 0.5 * rng.normal(size=d))[None]  # the cost rises along g0's natural gradient
     assert b[0] @ trpo > 0
-    m = np.array([-0.3 * float(np.sqrt(2 * EPS * (b[0] @ np.linalg.solve(h, b[0]))))])
+    m = np.array([-0.3 * region_norm(h, b[0])])
     reference, _ = primal_reference(h, g[:1], b, m, np.array([1.0]))
     held = step(b, m, True)
     free = step(b, m, False)
@@ -281,11 +286,6 @@ def test_recovery_decreases_every_violated_cost(seed):
 # --------------------------------------------------------------------------------------------------------------------
 # Recovery with the objective rows kept (comoga.recovery_objectives)
 # --------------------------------------------------------------------------------------------------------------------
-def region_norm(h, r):
-    """sqrt(2 eps r^T H^-1 r): the most a step inside the region can change r^T x."""
-    return float(np.sqrt(2 * EPS * r @ np.linalg.solve(h, r)))
-
-
 def largest_target_share(h, g, b, m, w):
     """Brute-force reference: max t in [0, 1] such that some x with 1/2 x^T H x <= eps meets g_i^T x >= t w_i e_i
     and b_k^T x <= -m_k (SLSQP over (z, t), x = sqrt(2 eps) z)."""
