@@ -83,6 +83,13 @@ def _jsonable(value: Any) -> Any:
 _SIGNED = {"base_mass_add_kg", "lin_vel_x", "lin_vel_y", "yaw_rate"}  # may be negative
 _POSITIVE = {"episode_length_s", "tracking_sigma2", "power_scale_w", "smoothness_scale", "action_clip", "resample_s"}
 _POSITIVE_PAIRS = {"friction_range", "link_mass_scale"}
+SHARES = ("stand_fraction", "axis_zero_fraction")  # command-mix fields that are probabilities
+
+
+def check_share(key: str, value: float) -> None:
+    """ValueError unless `value` is a share in [0, 1]; `key` names the field in the message."""
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{key}: expected a share in [0, 1], got {value}")
 
 
 def _check_number(key: str, value: float) -> None:
@@ -113,8 +120,8 @@ def _coerce(key: str, value: Any) -> Any:
         raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
     if isinstance(value, float):
         _check_number(key, value)
-        if key in ("stand_fraction", "axis_zero_fraction") and value > 1:
-            raise ValueError(f"{key}: expected a share in [0, 1], got {value}")
+        if key in SHARES:
+            check_share(key, value)
     if isinstance(value, tuple) and key != "objectives":
         for v in value:
             _check_number(key, v)

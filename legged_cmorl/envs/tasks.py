@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from legged_cmorl.envs import terms
-from legged_cmorl.envs.config import TaskConfig, apply_overrides, check_config
+from legged_cmorl.envs.config import SHARES, TaskConfig, apply_overrides, check_config, check_share
 
 
 @dataclass(frozen=True)
@@ -42,10 +42,8 @@ class CommandRanges:
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high) and low <= high):
                 raise ValueError(f"commands.{name}: expected finite [low, high] with low <= high, got {[low, high]}")
-        for name in ("stand_fraction", "axis_zero_fraction"):
-            share = getattr(self, name)
-            if not 0.0 <= share <= 1.0:
-                raise ValueError(f"commands.{name}: expected a share in [0, 1], got {share}")
+        for name in SHARES:
+            check_share(f"commands.{name}", getattr(self, name))
         if not self.resample_s > 0.0:
             raise ValueError(f"commands.resample_s: expected a positive time in seconds, got {self.resample_s}")
 
