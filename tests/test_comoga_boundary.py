@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference
+from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference, recovery_instance, run
 
 from legged_cmorl.algo.comoga import aggregate, boundary_scale
 
@@ -106,3 +106,52 @@ def test_a_qp_step_that_ends_on_a_cost_row_is_never_lengthened_across_it(dtype):
         scale = np.maximum(np.abs(m), np.abs(b @ bare.step.double().numpy()))[active]
         assert np.all(after <= rtol * scale), (seed, after / scale)
     assert on_a_row >= 30  # the property was exercised
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Recovery steps kept at the QP's minimum-norm solution (comoga.extend_recovery_steps = false)
+# --------------------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("share", [0.05, 0.3, 0.7])
+def test_an_unextended_recovery_step_is_the_papers_step_and_stops_at_the_threshold(seed, share):
+    """A violated cost with extension on for normal steps only: the step is Eq. 6's minimum-norm solution (primal
+    reference), the violated cost falls to its threshold to first order and no further, and the step stays inside
+    the region; the extended recovery step has the same direction, is lengthened until the region's boundary or the
+    satisfied cost's row stops it, and lowers the violated cost further."""
+    h, g, b, m, w = recovery_instance(seed, share)
+    reference, recovery = primal_reference(h, g, b, m, w)
+    plain = run(h, g, b, m, w, extend_to_boundary=True, extend_recovery=False)
+    extended = run(h, g, b, m, w, extend_to_boundary=True)
+    assert recovery and plain.mode == extended.mode == "recovery" and not plain.infeasible
+    np.testing.assert_allclose(plain.step.numpy(), reference, atol=1e-4 * np.abs(reference).max(), rtol=1e-3)
+    assert plain.predicted_cost_change[0] == pytest.approx(-m[0], rel=1e-6)
+    assert plain.scale == 1.0 and plain.kl_quadratic == pytest.approx(share**2 * EPS, rel=1e-3)
+    assert extended.scale > 1.0 and extended.predicted_cost_change[0] < -m[0] * (1 + 1e-3)
+    on_boundary = extended.kl_quadratic == pytest.approx(EPS, rel=1e-6)
+    assert on_boundary or m[1] + extended.predicted_cost_change[1] == pytest.approx(0.0, abs=1e-9)
+    cosine = plain.step.numpy() @ extended.step.numpy() / (plain.step.norm() * extended.step.norm()).item()
+    assert cosine == pytest.approx(1.0, abs=1e-9)
+
+
+def test_unextended_recovery_leaves_normal_steps_as_they_are():
+    """Without a violated cost the setting changes nothing, bit for bit."""
+    for seed in range(24):
+        n, mcount, d = 1 + seed % 3, seed % 4, 6 + seed % 10
+        h, g, b, m, w = instance(seed, n, mcount, d)
+        m = -np.abs(m)
+        plain = run(h, g, b, m, w, extend_to_boundary=True, extend_recovery=False)
+        extended = run(h, g, b, m, w, extend_to_boundary=True)
+        assert plain.mode == "normal" and torch.equal(plain.step, extended.step)
+
+
+def test_the_trainers_step_rule_takes_extend_recovery_steps_from_the_config():
+    from legged_cmorl.algo.comoga_config import ComogaConfig
+    from legged_cmorl.algo.registry import get_algorithm
+
+    h, g, b, m, w = recovery_instance(0, 0.3)
+    fvp = matrix_fvp(h - DAMP * np.eye(h.shape[0]))
+    for extend in (True, False):
+        rule = get_algorithm("comoga").step_rule(ComogaConfig(extend_recovery_steps=extend), torch.zeros(0))
+        res = rule(torch.tensor(g), torch.tensor(b), torch.tensor(m), w.tolist(), fvp, max_kl=EPS,
+                   cg_iters=3 * h.shape[0], damping=DAMP)
+        assert res.mode == "recovery" and (res.scale > 1.0) is extend

@@ -125,6 +125,7 @@ def aggregate(
     *,
     cg_rtol: float = 1e-10,
     extend_to_boundary: bool = False,
+    extend_recovery: bool = True,
     hold_unweighted: bool = True,
     recovery_objectives: bool = False,
 ) -> AggregateResult:
@@ -140,6 +141,9 @@ def aggregate(
     solution asks each objective for only w_i of its best gain, so for a spread-out w it sits deep inside the region
     and learning crawls; the paper's authors also treat the QP's solution as a direction. Off by default: then the
     step is exactly the QP's solution, shrunk onto the region when it lies outside (what the primal-QP tests check).
+    extend_recovery: with `extend_to_boundary`, lengthen recovery steps too; False keeps a recovery step the QP's
+    minimum-norm solution (the paper's recovery step), which takes each violated cost to its threshold, to first order,
+    instead of as far below it as the region allows.
 
     hold_unweighted: objectives with weight 0 keep their rows g_i^T x >= 0 (the paper's QP); False leaves them out.
     recovery_objectives: a violated cost keeps the objective rows, at the largest share of their targets that fits
@@ -152,8 +156,9 @@ def aggregate(
     solutions = cg.solutions
     gram = (rows.double() @ solutions.double().T).cpu().numpy()
     plan = dual_qp.plan_step(gram, n_obj, margins, w, max_kl, hold_unweighted, recovery_objectives)
+    extend = extend_to_boundary and (extend_recovery or plan.mode != "recovery")
     return finish_step(plan, rows, solutions, fisher_vp, damping, max_kl, n_obj, gram, cg,
-                       margins=margins if extend_to_boundary else None)
+                       margins=margins if extend else None)
 
 
 def held_tolerance(dtype: torch.dtype) -> float:
@@ -243,6 +248,7 @@ def with_original_changes(res: AggregateResult, g: torch.Tensor, b: torch.Tensor
 
 def _rule(settings: Any, multipliers: torch.Tensor) -> Any:
     return functools.partial(aggregate, extend_to_boundary=settings.extend_to_boundary,
+                             extend_recovery=settings.extend_recovery_steps,
                              hold_unweighted=settings.hold_unweighted_objectives,
                              recovery_objectives=settings.recovery_objectives)
 
