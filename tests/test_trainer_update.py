@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl
+from legged_cmorl.algo.comoga_update import ComogaUpdater, GroupData, flat_params, gaussian_kl, step_margins
 from legged_cmorl.algo.fisher import make_fisher_vp
 from legged_cmorl.algo.modules import NetworkConfig, build_actor, build_critic
 from legged_cmorl.envs.mirror import Mirror, SignedPermutation
@@ -199,3 +199,43 @@ def test_mirror_augmentation_is_refused_for_an_env_without_a_mirror():
                              "comoga.mirror_augmentation=true"])
     with pytest.raises(ValueError, match="mirror_augmentation: this env has no left/right mirror map"):
         Trainer(config, AnalyticEnv(8))
+
+
+def test_step_margins_count_a_cost_within_the_tolerance_as_held_not_violated():
+    """Within `tolerance` of its threshold a cost's margin is 0 (a normal step that keeps it from rising); below
+    the threshold and beyond the tolerance the margin is J_C - d; tolerance 0 is J_C - d bit for bit."""
+    value = torch.tensor([10.5, 30.0, 5.0, 22.0, 11.5])
+    thresholds = torch.tensor([10.0, 20.0, 30.0, 20.0, 10.0])
+    margins = step_margins(value, thresholds, 0.1)
+    assert margins.tolist() == [0.0, 10.0, -25.0, 0.0, 1.5]  # 0.5 <= 1, 10 > 2, below, 2 <= 2, 1.5 > 1
+    assert torch.equal(step_margins(value, thresholds, 0.0), value - thresholds)
+    assert step_margins(value, thresholds, 1.0).tolist() == [0.0, 0.0, -25.0, 0.0, 0.0]  # every excess <= d
+
+
+def test_a_cost_within_the_tolerance_gets_a_normal_step_that_does_not_raise_it():
+    """The step rule on the tolerant margins: a normal step (objectives improve) whose first-order cost change is
+    at most 0, where the raw margin would have made it a recovery step that ignores the objectives."""
+    from legged_cmorl.algo.comoga import aggregate
+
+    rng = np.random.default_rng(5)
+    d = 10
+    h = np.eye(d) + 0.1 * np.diag(rng.uniform(size=d))
+    g = rng.normal(size=(2, d))
+    b = g[:1] + 0.3 * rng.normal(size=(1, d))  # the cost rises along the first objective
+    fvp = make_matrix_fvp(h)
+    args = (torch.tensor(g), torch.tensor(b))
+    value, threshold = torch.tensor([10.4]), torch.tensor([10.0])
+    tolerant = aggregate(*args, step_margins(value, threshold, 0.05), [0.5, 0.5], fvp, 0.01, 30, 0.0,
+                         extend_to_boundary=True)
+    strict = aggregate(*args, step_margins(value, threshold, 0.0), [0.5, 0.5], fvp, 0.01, 30, 0.0,
+                       extend_to_boundary=True)
+    assert strict.mode == "recovery" and np.all(strict.objective_multipliers == 0)
+    assert tolerant.mode == "normal" and not tolerant.infeasible
+    assert np.all(tolerant.predicted_objective_change > 0)
+    assert tolerant.predicted_cost_change[0] <= 1e-9 * np.abs(b).sum()
+    assert strict.predicted_cost_change[0] < 0
+
+
+def make_matrix_fvp(h: np.ndarray):
+    ht = torch.tensor(h)
+    return lambda v: v @ ht

@@ -56,6 +56,10 @@ class ComogaConfig:
     # order) and spends what the trust region has left on the objectives; False: the paper's recovery step, the
     # cost rows alone, which ignores the objectives
     recovery_objectives: bool = False
+    # a cost estimate above its threshold by at most this share of the threshold still gets a normal step, whose
+    # cost row then keeps that cost from rising (margin 0); beyond it, a recovery step. 0: any excess is a
+    # violation (the paper's rule)
+    recovery_tolerance: float = 0.0
     # a group step whose true mean KL from pi_old exceeds ratio * max_kl is halved, at most this many times
     # (TRPO's check: the quadratic model of the KL underestimates large steps)
     kl_backtrack_ratio: float = 1.5
@@ -99,6 +103,8 @@ def comoga_checks(c: ComogaConfig, num_envs: int) -> list[Check]:
         (0.0 <= c.lam <= 1.0, "comoga.lam", "a number in [0, 1]", c.lam),
         (c.fall_cost >= 0.0, "comoga.fall_cost", "a number >= 0", c.fall_cost),
         (0.0 <= c.cost_margin < 1.0, "comoga.cost_margin", "a share in [0, 1)", c.cost_margin),
+        (0.0 <= c.recovery_tolerance <= 1.0, "comoga.recovery_tolerance", "a share in [0, 1]",
+         c.recovery_tolerance),
         (1 <= c.num_groups <= num_envs, "comoga.num_groups", f"an integer in [1, run.num_envs={num_envs}]",
          c.num_groups),
         (c.preference_sampling in ("dirichlet", "hybrid"), "comoga.preference_sampling", "'dirichlet' or 'hybrid'",

@@ -175,6 +175,18 @@ class ValueScale:
         self.initialised = bool(state["initialised"])
 
 
+def step_margins(cost_value: torch.Tensor, thresholds: torch.Tensor, tolerance: float) -> torch.Tensor:
+    """The margins J_C - d the step rule sees (> 0: violated, a recovery step). A cost above its threshold by at
+    most `tolerance` of the threshold gets margin 0: the step is a normal one whose row J_C + b^T dtheta <= J_C
+    keeps that cost from rising, to first order, instead of a recovery step that ignores the objectives. With
+    tolerance 0 the margins are J_C - d exactly."""
+    margins = cost_value - thresholds
+    if tolerance > 0:
+        within = (margins > 0) & (margins <= tolerance * thresholds)
+        margins = torch.where(within, torch.zeros_like(margins), margins)
+    return margins
+
+
 class ComogaUpdater:
     """Owns the optimisers; `update(rollout, preferences, slices)` runs one iteration in place."""
 
@@ -482,7 +494,7 @@ class ComogaUpdater:
             t0 = time.perf_counter()
             states, count = self.fisher_states(group)
             fvp = self.reducer.fisher_vp(self.actor, states, count, group.preference)
-            margins = group.cost_value - self.thresholds / (1.0 - c.gamma)
+            margins = step_margins(group.cost_value, self.thresholds / (1.0 - c.gamma), c.recovery_tolerance)
             res = aggregate(g, b, margins, group.preference, fvp, max_kl=c.max_kl, cg_iters=c.cg_iters,
                             damping=c.damping)
             elapsed = time.perf_counter() - t0
