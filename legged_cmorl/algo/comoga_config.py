@@ -47,7 +47,7 @@ class ComogaConfig:
     extend_to_boundary: bool = True
     # recovery steps lengthened too, each violated cost lowered as far below its threshold as the region allows;
     # False: a recovery step is the QP's minimum-norm solution (the paper's), the violated costs back to their
-    # thresholds to first order, so the next normal step starts on the threshold rather than far below it
+    # thresholds to first order and no further
     extend_recovery_steps: bool = True
     # an objective whose weight is 0 keeps its QP row g_i^T dtheta >= 0, so no step lowers it (the paper's QP);
     # False leaves those rows out: the slider's ends then follow their one objective and the costs alone
