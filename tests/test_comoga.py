@@ -637,16 +637,21 @@ def test_the_trainers_step_rule_takes_hold_unweighted_objectives_from_the_config
         assert np.allclose(res.step.numpy(), trpo, rtol=1e-6, atol=1e-9) is not hold
 
 
-def test_the_trainers_step_rule_takes_recovery_objectives_from_the_config():
-    """`comoga.recovery_objectives` reaches the step: with a violated cost the objectives get multipliers only
-    when it is on."""
+def config_rule_on_a_recovery(**settings):
+    """The trainer's CoMOGA step rule built from `ComogaConfig(**settings)`, on recovery_instance(0, 0.3)."""
     from legged_cmorl.algo.comoga_config import ComogaConfig
     from legged_cmorl.algo.registry import get_algorithm
 
     h, g, b, m, w = recovery_instance(0, 0.3)
     fvp = matrix_fvp(h - DAMP * np.eye(h.shape[0]))
+    rule = get_algorithm("comoga").step_rule(ComogaConfig(**settings), torch.zeros(0))
+    return rule(torch.tensor(g), torch.tensor(b), torch.tensor(m), w.tolist(), fvp, max_kl=EPS,
+                cg_iters=3 * h.shape[0], damping=DAMP)
+
+
+def test_the_trainers_step_rule_takes_recovery_objectives_from_the_config():
+    """`comoga.recovery_objectives` reaches the step: with a violated cost the objectives get multipliers only
+    when it is on."""
     for keep in (True, False):
-        rule = get_algorithm("comoga").step_rule(ComogaConfig(recovery_objectives=keep), torch.zeros(0))
-        res = rule(torch.tensor(g), torch.tensor(b), torch.tensor(m), w.tolist(), fvp, max_kl=EPS,
-                   cg_iters=3 * h.shape[0], damping=DAMP)
+        res = config_rule_on_a_recovery(recovery_objectives=keep)
         assert res.mode == "recovery" and bool(np.all(res.objective_multipliers > 0)) is keep

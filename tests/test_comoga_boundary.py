@@ -9,7 +9,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_comoga import DAMP, EPS, instance, linear_feasible, matrix_fvp, primal_reference, recovery_instance, run
+from test_comoga import (
+    DAMP,
+    EPS,
+    config_rule_on_a_recovery,
+    instance,
+    linear_feasible,
+    matrix_fvp,
+    primal_reference,
+    recovery_instance,
+    run,
+)
 
 from legged_cmorl.algo.comoga import aggregate, boundary_scale
 
@@ -145,13 +155,6 @@ def test_unextended_recovery_leaves_normal_steps_as_they_are():
 
 
 def test_the_trainers_step_rule_takes_extend_recovery_steps_from_the_config():
-    from legged_cmorl.algo.comoga_config import ComogaConfig
-    from legged_cmorl.algo.registry import get_algorithm
-
-    h, g, b, m, w = recovery_instance(0, 0.3)
-    fvp = matrix_fvp(h - DAMP * np.eye(h.shape[0]))
     for extend in (True, False):
-        rule = get_algorithm("comoga").step_rule(ComogaConfig(extend_recovery_steps=extend), torch.zeros(0))
-        res = rule(torch.tensor(g), torch.tensor(b), torch.tensor(m), w.tolist(), fvp, max_kl=EPS,
-                   cg_iters=3 * h.shape[0], damping=DAMP)
+        res = config_rule_on_a_recovery(extend_recovery_steps=extend)
         assert res.mode == "recovery" and (res.scale > 1.0) is extend
