@@ -124,10 +124,11 @@ def test_a_qp_step_that_ends_on_a_cost_row_is_never_lengthened_across_it(dtype):
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("share", [0.05, 0.3, 0.7])
 def test_an_unextended_recovery_step_is_the_papers_step_and_stops_at_the_threshold(seed, share):
-    """A violated cost with extension on for normal steps only: the step is Eq. 6's minimum-norm solution (primal
-    reference), the violated cost falls to its threshold to first order and no further, and the step stays inside
-    the region; the extended recovery step has the same direction, is lengthened until the region's boundary or the
-    satisfied cost's row stops it, and lowers the violated cost further."""
+    """A violated cost with extension on for normal steps only: the step is the paper's recovery step, the QP's
+    minimum-norm solution (primal reference), the violated cost falls to its threshold to first order and no
+    further, and the step stays inside the region; the extended recovery step has the same direction, is
+    lengthened until the region's boundary or the satisfied cost's row stops it, and lowers the violated cost
+    further."""
     h, g, b, m, w = recovery_instance(seed, share)
     reference, recovery = primal_reference(h, g, b, m, w)
     plain = run(h, g, b, m, w, extend_to_boundary=True, extend_recovery=False)

@@ -215,6 +215,8 @@ def test_step_margins_count_a_cost_within_the_tolerance_as_held_not_violated():
 def test_a_cost_within_the_tolerance_gets_a_normal_step_that_does_not_raise_it():
     """The step rule on the tolerant margins: a normal step (objectives improve) whose first-order cost change is
     at most 0, where the raw margin would have made it a recovery step that ignores the objectives."""
+    from test_comoga import matrix_fvp
+
     from legged_cmorl.algo.comoga import aggregate
 
     rng = np.random.default_rng(5)
@@ -222,7 +224,7 @@ def test_a_cost_within_the_tolerance_gets_a_normal_step_that_does_not_raise_it()
     h = np.eye(d) + 0.1 * np.diag(rng.uniform(size=d))
     g = rng.normal(size=(2, d))
     b = g[:1] + 0.3 * rng.normal(size=(1, d))  # the cost rises along the first objective
-    fvp = make_matrix_fvp(h)
+    fvp = matrix_fvp(h)
     args = (torch.tensor(g), torch.tensor(b))
     value, threshold = torch.tensor([10.4]), torch.tensor([10.0])
     tolerant = aggregate(*args, step_margins(value, threshold, 0.05), [0.5, 0.5], fvp, 0.01, 30, 0.0,
@@ -235,7 +237,3 @@ def test_a_cost_within_the_tolerance_gets_a_normal_step_that_does_not_raise_it()
     assert tolerant.predicted_cost_change[0] <= 1e-9 * np.abs(b).sum()
     assert strict.predicted_cost_change[0] < 0
 
-
-def make_matrix_fvp(h: np.ndarray):
-    ht = torch.tensor(h)
-    return lambda v: v @ ht
