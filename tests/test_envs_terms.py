@@ -52,6 +52,22 @@ def test_trot_reference_and_foot_contact_cost():
     np.testing.assert_array_equal(terms.foot_contact_cost(one_off, ref), [0.25, 0.25, 0.25])
 
 
+def test_swing_lift_is_a_half_sine_over_each_feet_swing_phase():
+    offsets = np.array([0.0, 0.5])  # two feet half a cycle apart, duty 0.6: swing is local phase [0.6, 1)
+    phase = np.array([0.0, 0.6, 0.7, 0.8, 0.9, 0.3, 0.8])
+    standing = np.array([False] * 6 + [True])
+    lift = terms.swing_lift(phase, offsets, 0.6, standing)
+    s = (np.array([0.6, 0.7, 0.8, 0.9]) - 0.6) / 0.4
+    np.testing.assert_allclose(lift[1:5, 0], np.sin(np.pi * s), atol=1e-12)  # 0, sin(pi/4), 1, sin(3 pi/4)
+    assert lift[0, 0] == 0.0 and lift[5, 0] == 0.0  # stance
+    np.testing.assert_allclose(lift[5, 1], np.sin(np.pi * 0.5), atol=1e-12)  # foot 1 at local 0.8: mid-swing
+    np.testing.assert_array_equal(lift[1:5, 1], 0.0)  # foot 1 in stance while foot 0 swings
+    np.testing.assert_array_equal(lift[6], 0.0)  # told to stand: no lift
+    # it lifts exactly where the stance reference says swing
+    ref = terms.stance_reference(phase, offsets, 0.6, standing)
+    assert np.all((lift > 0) <= ~ref)
+
+
 def test_gait_phase_wraps():
     np.testing.assert_allclose(terms.gait_phase(np.array([0.0, 0.25, 0.5, 1.25]), 0.5), [0, 0.5, 0, 0.5])
 

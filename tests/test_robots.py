@@ -197,6 +197,10 @@ def _sub(pattern: str, repl: str, flags: int = re.M) -> Callable[[str], str]:
     return edit
 
 
+def _swing_pose(rows: int, joints: int) -> str:
+    return f"swing_pose = {[[0.0] * joints] * rows}\n"
+
+
 TOML_CASES = {
     "unknown key": (_sub(r"^kp = ", 'colour = "red"\nkp = '), "colour", "one of"),
     "unknown key in table": (_sub(r"^duty = ", "swing = 1\nduty = "), "gait.swing", "one of"),
@@ -232,6 +236,9 @@ TOML_CASES = {
     "gait offset out of [0, 1)": (_sub(r"^phase_offsets = .*$", "phase_offsets = [0.0, 0.5, 1.5, 0.0]"),
                                   "gait.phase_offsets[2]", "[0, 1)"),
     "gait duty": (_sub(r"^duty = .*$", "duty = 1.0"), "gait.duty", "(0, 1)"),
+    "swing pose rows": (_sub(r"\Z", _swing_pose(3, 12)), "gait.swing_pose", "4 rows"),
+    "swing pose row length": (_sub(r"\Z", _swing_pose(4, 11)), "gait.swing_pose[0]", "12 joint offsets"),
+    "swing pose type": (_sub(r"\Z", "swing_pose = [0.1, 0.2]\n"), "gait.swing_pose[0]", "list of numbers"),
     "control_dt not a multiple": (_sub(r"^control_dt = .*$", "control_dt = 0.0125"), "control_dt", "0.005"),
     "physics_dt differs": (_sub(r"^physics_dt = .*$", "physics_dt = 0.002"), "physics_dt", "0.005"),
     "min_height above nominal": (_sub(r"^min_height = .*$", "min_height = 0.3"), "min_height", "below nominal"),

@@ -46,6 +46,9 @@ class TaskConfig:
 
     # Actions.
     action_clip: float = 10.0  # actions are clipped to [-clip, clip] before scaling
+    # Share of the robot's gait.swing_pose added to the joint targets along each foot's swing phase (terms.swing_lift):
+    # the clock's steps as a feed-forward motion the policy corrects. 0: off (targets are default + scale * action).
+    swing_reference: float = 0.0
 
     # Domain randomisation; `randomize=False` turns every item below off (exact, noise-free episodes).
     randomize: bool = True

@@ -107,6 +107,10 @@ class LocomotionEnv:
         qpos0[self._qadr] = self.default_pose
         self._qpos0 = qpos0
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
+        if config.swing_reference and not robot.gait.swing_pose:
+            raise ValueError(f"swing_reference: robot {robot.name!r} declares no gait.swing_pose; expected 0")
+        self._swing_pose = np.asarray(robot.gait.swing_pose or np.zeros((len(robot.foot_geoms), self.action_dim)),
+                                      dtype=np.float64)  # [F, nu]
         self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
         base = m.body(robot.base_body).id
         self._base_body = base
@@ -195,6 +199,15 @@ class LocomotionEnv:
     @property
     def stance_reference(self) -> np.ndarray:
         return terms.stance_reference(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
+
+    def joint_targets(self, actions: np.ndarray) -> np.ndarray:
+        """Position targets [B, nu] for clipped float64 actions [B, nu] at the current clock: default pose +
+        action_scale * action, plus the swing reference where the task turns it on."""
+        targets = self.default_pose + self.robot.action_scale * actions
+        if self.config.swing_reference:
+            lift = terms.swing_lift(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
+            targets = targets + self.config.swing_reference * (lift @ self._swing_pose)
+        return targets
 
     @property
     def foot_contacts(self) -> np.ndarray:
@@ -306,7 +319,7 @@ class LocomotionEnv:
         np.clip(a, -clip, clip, out=a)
 
         phys = self.physics
-        phys.ctrl[:] = self.default_pose + self.robot.action_scale * a
+        phys.ctrl[:] = self.joint_targets(a)
         if self._push_steps and self.config.randomize:
             self._push()
         res = phys.step()

@@ -80,6 +80,14 @@ def stance_reference(phase: np.ndarray, phase_offsets: np.ndarray, duty: float, 
     return (local < duty) | standing[:, None]
 
 
+def swing_lift(phase: np.ndarray, phase_offsets: np.ndarray, duty: float, standing: np.ndarray) -> np.ndarray:
+    """How far each foot is through its swing, float [B, F]: sin(pi s) with s in [0, 1) the share of the swing
+    phase ((phase + offset_f) mod 1 in [duty, 1)) gone by, 0 in stance and for envs told to stand."""
+    local = np.mod(phase[:, None] + np.asarray(phase_offsets)[None, :], 1.0)
+    lift = np.sin(np.pi * np.clip((local - duty) / (1.0 - duty), 0.0, 1.0))
+    return np.where((local < duty) | standing[:, None], 0.0, lift)
+
+
 def is_standing(commands: np.ndarray, threshold: float) -> np.ndarray:
     """An env is told to stand when |v_xy command| < threshold and |yaw-rate command| < threshold, bool [B]."""
     return (np.hypot(commands[:, 0], commands[:, 1]) < threshold) & (np.abs(commands[:, 2]) < threshold)

@@ -110,6 +110,12 @@ def _float_list(ctx: _Ctx, field: str, v: Any) -> tuple[float, ...]:
     return tuple(_float(ctx, f"{field}[{i}]", x) for i, x in enumerate(v))
 
 
+def _float_rows(ctx: _Ctx, field: str, v: Any) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(v, list) or not v:
+        raise ctx.fail(field, f"got {v!r} ({type(v).__name__})", "a non-empty list of lists of numbers")
+    return tuple(_float_list(ctx, f"{field}[{i}]", row) for i, row in enumerate(v))
+
+
 def _table(ctx: _Ctx, field: str, v: Any) -> dict:
     if not isinstance(v, dict):
         raise ctx.fail(field, f"got {v!r} ({type(v).__name__})", "a table")
@@ -144,6 +150,7 @@ _GAIT: dict[str, tuple[Checker, bool]] = {
     "period_s": (_float, True),
     "duty": (_float, True),
     "phase_offsets": (_float_list, True),
+    "swing_pose": (_float_rows, False),
 }
 
 
@@ -359,6 +366,14 @@ def _check_values(ctx: _Ctx, v: dict[str, Any]) -> None:
     for i, p in enumerate(gait["phase_offsets"]):
         if not 0 <= p < 1:
             raise ctx.fail(f"gait.phase_offsets[{i}]", f"got {p}", "a phase in [0, 1)")
+    swing = gait.get("swing_pose", ())
+    if swing and len(swing) != n_feet:
+        raise ctx.fail("gait.swing_pose", f"{len(swing)} rows for {n_feet} feet", f"{n_feet} rows, one per foot")
+    n_joints = len(v["joints"])
+    for i, row in enumerate(swing):
+        if len(row) != n_joints:
+            raise ctx.fail(f"gait.swing_pose[{i}]", f"{len(row)} offsets for {n_joints} joints",
+                           f"{n_joints} joint offsets in rad, action order")
 
 
 def load_robot(name_or_folder: str | os.PathLike) -> RobotSpec:
@@ -404,7 +419,7 @@ def load_robot(name_or_folder: str | os.PathLike) -> RobotSpec:
         max_tilt_deg=v["max_tilt_deg"],
         fall_height=v["fall_height"],
         gait=GaitSpec(kind=gait["kind"], period_s=gait["period_s"], duty=gait["duty"],
-                      phase_offsets=gait["phase_offsets"]),
+                      phase_offsets=gait["phase_offsets"], swing_pose=gait.get("swing_pose", ())),
         physics_dt=v["physics_dt"],
         control_dt=v["control_dt"],
     )

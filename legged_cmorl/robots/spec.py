@@ -19,6 +19,9 @@ class GaitSpec:
     period_s: float
     duty: float  # stance fraction of the cycle, in (0, 1)
     phase_offsets: tuple[float, ...]  # one per foot, in [0, 1), same order as RobotSpec.foot_geoms
+    # Per foot, joint offsets (rad, action order) that lift it at mid-swing; a task may add them to the joint
+    # targets along the clock's swing phase (`TaskConfig.swing_reference`). Empty: the robot declares none.
+    swing_pose: tuple[tuple[float, ...], ...] = ()
 
 
 @dataclass(frozen=True)
