@@ -4,6 +4,7 @@ Both files compute the same thing, `DeployablePolicy.forward`:
 
     actions       = actor(obs, preference)                 the deterministic mean, normaliser baked in
     joint_targets = default_pose + action_scale * clip(actions, -action_clip, action_clip)
+                    [+ swing targets, where the task adds the robot's swing pose along the gait clock]
                                                            what the position actuators (or a robot's PD loop) track
 
 `actions` are *scaled offsets* from the default pose in action units; `joint_targets` are absolute joint positions
@@ -36,11 +37,41 @@ OUTPUT_NAMES = ("actions", "joint_targets")
 ONNX_OPSET = 20
 
 
+class SwingTargets(nn.Module):
+    """The env's swing reference (`TaskConfig.swing_reference`) from the observation: the gait phase from its
+    (sin, cos) clock term, "told to stand" from its command term, then sum_f lift_f * pose[f] with
+    lift_f = sin(pi s) over foot f's swing phase (`legged_cmorl.envs.terms.swing_lift`)."""
+
+    def __init__(self, pose: Sequence[Sequence[float]], phase_offsets: Sequence[float], duty: float,
+                 stand_threshold: float, phase_index: int, command_index: int,
+                 command_scale: Sequence[float]) -> None:
+        super().__init__()
+        self.register_buffer("pose", torch.tensor([list(r) for r in pose], dtype=torch.float32))  # [F, nu]
+        self.register_buffer("phase_offsets", torch.tensor(list(phase_offsets), dtype=torch.float32).unsqueeze(0))
+        self.register_buffer("command_scale", torch.tensor(list(command_scale), dtype=torch.float32).unsqueeze(0))
+        self.duty = float(duty)
+        self.stand_threshold = float(stand_threshold)
+        self.phase_index = int(phase_index)  # obs[:, i] = sin(2 pi phase), obs[:, i + 1] = cos(2 pi phase)
+        self.command_index = int(command_index)  # obs[:, i:i + 3] = command * command_scale
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        angle = torch.atan2(obs[:, self.phase_index], obs[:, self.phase_index + 1])
+        phase = torch.remainder(angle / (2.0 * torch.pi), 1.0)
+        command = obs[:, self.command_index:self.command_index + 3] / self.command_scale
+        speed = torch.sqrt(command[:, 0] * command[:, 0] + command[:, 1] * command[:, 1])  # no ONNX hypot
+        standing = (speed < self.stand_threshold) & (
+            torch.abs(command[:, 2]) < self.stand_threshold)
+        local = torch.remainder(phase.unsqueeze(1) + self.phase_offsets, 1.0)
+        lift = torch.sin(torch.pi * torch.clamp((local - self.duty) / (1.0 - self.duty), 0.0, 1.0))
+        swinging = (local >= self.duty) & ~standing.unsqueeze(1)
+        return torch.where(swinging, lift, torch.zeros_like(lift)) @ self.pose
+
+
 class DeployablePolicy(nn.Module):
     """obs [B, obs_dim], preference [B, N] -> (actions [B, nu], joint_targets [B, nu]); eval mode, no gradients."""
 
     def __init__(self, actor: UniversalActor, default_pose: Sequence[float], action_scale: float,
-                 action_clip: float | None = None) -> None:
+                 action_clip: float | None = None, swing: SwingTargets | None = None) -> None:
         super().__init__()
         if len(default_pose) != actor.action_dim:
             raise ValueError(f"default_pose: expected {actor.action_dim} joint positions (one per action), "
@@ -51,13 +82,18 @@ class DeployablePolicy(nn.Module):
         self.action_scale = float(action_scale)
         # The env clips actions before scaling; the same clip here keeps joint_targets equal to what it applies.
         self.action_clip = float("inf") if action_clip is None else float(action_clip)
+        self.has_swing = swing is not None
+        self.swing = swing if swing is not None else nn.Identity()  # TorchScript needs a module in either case
         for p in self.parameters():
             p.requires_grad_(False)
 
     def forward(self, obs: torch.Tensor, preference: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         actions = self.actor(obs, preference)
         clipped = torch.clamp(actions, -self.action_clip, self.action_clip)
-        return actions, self.default_pose + self.action_scale * clipped
+        targets = self.default_pose + self.action_scale * clipped
+        if self.has_swing:
+            targets = targets + self.swing(obs)
+        return actions, targets
 
 
 def _example_inputs(policy: DeployablePolicy, batch: int = 2) -> tuple[torch.Tensor, torch.Tensor]:

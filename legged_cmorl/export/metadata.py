@@ -89,6 +89,24 @@ def action_mapping(env: Any, overrides: dict[str, Any] | None = None) -> tuple[l
     return [0.0] * int(env.action_dim), 1.0, float(high[0]) if symmetric else None
 
 
+def swing_targets(env: Any) -> Any:
+    """The deployable graph's swing term (`export.graph.SwingTargets`) for an env whose task adds the robot's
+    swing pose to the joint targets (`TaskConfig.swing_reference` > 0); None for every other env."""
+    share = float(getattr(getattr(env, "config", None), "swing_reference", 0.0) or 0.0)
+    if not share:
+        return None
+    from legged_cmorl.export.graph import SwingTargets
+
+    terms = {term.name: term for term in env.obs_layout}
+    phase, command = terms["gait_phase"], terms["command"]
+    if any(float(x) != 1.0 for x in np.broadcast_to(phase.scale, (2,))):
+        raise PolicyJsonError(f"obs_layout: gait_phase scale {phase.scale}: the swing term reads it unscaled")
+    gait = env.robot.gait
+    pose = (share * np.asarray(gait.swing_pose, dtype=np.float64)).tolist()
+    return SwingTargets(pose, gait.phase_offsets, gait.duty, env.config.stand_threshold, int(phase.start),
+                        int(command.start), _floats(np.broadcast_to(command.scale, (3,))))
+
+
 def env_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
     """policy.json of a task without a robot (an MO-Gymnasium env): no robot, termination, gait or commands
     sections; the observation is the env's own vector, the actions its action box."""
@@ -182,7 +200,11 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
             "action_scale": float(robot.action_scale),
             "action_clip": float(overrides["action_clip"]),
             "joint_target": "joint_target = default_pose + action_scale * clip(actions, -action_clip, action_clip) "
-                            "(= the joint_targets output), clamped to "
+                            + ("+ gait.swing_reference * sum_f lift_f * gait.swing_pose[f], lift_f = sin(pi s) "
+                               "while foot f swings (s = ((phase + phase_offsets[f]) mod 1 - duty) / (1 - duty) in "
+                               "[0, 1)), 0 in stance and when told to stand (|v_xy command| and |yaw command| below "
+                               "gait.stand_threshold) " if overrides.get("swing_reference") else "")
+                            + "(= the joint_targets output), clamped to "
                             "robot.ctrl_range, tracked by position actuators tau = clip(kp * (joint_target - q) - "
                             "kd * qdot, -torque_limit, torque_limit), held for `decimation` physics steps",
             "actions_are": "scaled offsets from default_pose (joint_targets output = absolute joint positions, rad)",
@@ -199,6 +221,9 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
             "period_s": float(robot.gait.period_s),
             "duty": float(robot.gait.duty),
             "phase_offsets": _floats(robot.gait.phase_offsets),
+            "stand_threshold": float(overrides["stand_threshold"]),
+            "swing_reference": float(overrides.get("swing_reference", 0.0)),
+            "swing_pose": [_floats(row) for row in robot.gait.swing_pose],
         },
         "observation": observation_layout(env),
         "commands": {

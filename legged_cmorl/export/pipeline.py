@@ -28,7 +28,7 @@ import torch
 
 from legged_cmorl.checkpoint import CheckpointError
 from legged_cmorl.export.graph import DeployablePolicy, onnx_bytes, onnx_session, torchscript_bytes
-from legged_cmorl.export.metadata import action_mapping, build_policy_json, onnx_metadata
+from legged_cmorl.export.metadata import action_mapping, build_policy_json, onnx_metadata, swing_targets
 from legged_cmorl.io import remove_stale_temporaries
 from legged_cmorl.policy import TrainedPolicy, load_policy, shipped_policy_dir
 
@@ -139,7 +139,7 @@ def export_policy(source: str | os.PathLike | None, out_dir: str | os.PathLike,
     policy = load_policy(source, expect_task=task)  # refuses non-finite weights
     env = _make_env(policy)
     doc = build_policy_json(policy.meta, env)
-    deployable = DeployablePolicy(policy.actor, *action_mapping(env))
+    deployable = DeployablePolicy(policy.actor, *action_mapping(env), swing=swing_targets(env))
     text = json.dumps(doc, indent=2) + "\n"
 
     out_dir = Path(out_dir).resolve()
