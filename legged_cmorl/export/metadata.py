@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from legged_cmorl.export.graph import SwingTargets
 
 POLICY_FORMAT = "legged-cmorl-policy/1"
 
@@ -89,13 +92,13 @@ def action_mapping(env: Any, overrides: dict[str, Any] | None = None) -> tuple[l
     return [0.0] * int(env.action_dim), 1.0, float(high[0]) if symmetric else None
 
 
-def swing_targets(env: Any) -> Any:
+def swing_targets(env: Any) -> SwingTargets | None:
     """The deployable graph's swing term (`export.graph.SwingTargets`) for an env whose task adds the robot's
     swing pose to the joint targets (`TaskConfig.swing_reference` > 0); None for every other env."""
     share = float(getattr(getattr(env, "config", None), "swing_reference", 0.0) or 0.0)
     if not share:
         return None
-    from legged_cmorl.export.graph import SwingTargets
+    from legged_cmorl.export.graph import SwingTargets  # torch only where a graph needs the term
 
     terms = {term.name: term for term in env.obs_layout}
     phase, command = terms["gait_phase"], terms["command"]
