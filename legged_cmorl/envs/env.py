@@ -109,8 +109,7 @@ class LocomotionEnv:
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
         if config.swing_reference and not robot.gait.swing_pose:
             raise ValueError(f"swing_reference: robot {robot.name!r} declares no gait.swing_pose; expected 0")
-        self._swing_pose = np.asarray(robot.gait.swing_pose or np.zeros((len(robot.foot_geoms), self.action_dim)),
-                                      dtype=np.float64)  # [F, nu]
+        self._swing_pose = np.asarray(robot.gait.swing_pose, dtype=np.float64)  # [F, nu]; read only when on
         self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
         base = m.body(robot.base_body).id
         self._base_body = base

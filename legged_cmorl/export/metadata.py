@@ -95,7 +95,8 @@ def action_mapping(env: Any, overrides: dict[str, Any] | None = None) -> tuple[l
 def swing_targets(env: Any) -> SwingTargets | None:
     """The deployable graph's swing term (`export.graph.SwingTargets`) for an env whose task adds the robot's
     swing pose to the joint targets (`TaskConfig.swing_reference` > 0); None for every other env."""
-    share = float(getattr(getattr(env, "config", None), "swing_reference", 0.0) or 0.0)
+    overrides = dict(env.overrides)  # what policy.json's gait section states (build_policy_json)
+    share = float(overrides.get("swing_reference") or 0.0)  # absent for an env without a robot
     if not share:
         return None
     from legged_cmorl.export.graph import SwingTargets  # torch only where a graph needs the term
@@ -106,7 +107,7 @@ def swing_targets(env: Any) -> SwingTargets | None:
         raise PolicyJsonError(f"obs_layout: gait_phase scale {phase.scale}: the swing term reads it unscaled")
     gait = env.robot.gait
     pose = (share * np.asarray(gait.swing_pose, dtype=np.float64)).tolist()
-    return SwingTargets(pose, gait.phase_offsets, gait.duty, env.config.stand_threshold, int(phase.start),
+    return SwingTargets(pose, gait.phase_offsets, gait.duty, float(overrides["stand_threshold"]), int(phase.start),
                         int(command.start), _floats(np.broadcast_to(command.scale, (3,))))
 
 
