@@ -105,3 +105,68 @@ def test_bench_env_reports_ratios(capsys):
                 "ratio_env_vs_sync_vector_env"):
         assert out[key] > 0
     assert out["sync_vector_env"]["num_envs"] == 2
+
+
+def test_mirror_augmentation_appends_each_states_mirror_image():
+    """rsl_rl's symmetry contract: [batch; mirrored batch], the task part of the observation reflected by the env's
+    mirror map (checked against MuJoCo in test_envs_mirror), the appended preference kept; twice is the identity."""
+    from legged_cmorl.envs.rsl_rl_env import mirror_augmentation
+
+    env = make("quadruped", num_envs=6, seed=3)
+    vec = RslRlVecEnv(env, preference=[0.7, 0.3])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, *_ = vec.step(torch.from_numpy(rng.uniform(-1, 1, (6, 12)).astype(np.float32)))
+    actions = torch.from_numpy(rng.uniform(-1, 1, (6, 12)).astype(np.float32))
+    out_obs, out_actions = mirror_augmentation(vec, obs, actions)
+    x, n = obs["policy"], env.obs_dim
+    assert out_obs["policy"].shape == (12, n + 2) and out_actions.shape == (12, 12)
+    torch.testing.assert_close(out_obs["policy"][:6], x)
+    torch.testing.assert_close(out_obs["policy"][6:, :n], torch.from_numpy(env.mirror.obs(x[:, :n].numpy())).float())
+    torch.testing.assert_close(out_obs["policy"][6:, n:], x[:, n:])  # w is not reflected
+    torch.testing.assert_close(out_actions[6:], torch.from_numpy(env.mirror.action(actions.numpy())).float())
+    assert not torch.allclose(out_obs["policy"][6:], x, atol=1e-3)
+    twice, _ = mirror_augmentation(vec, out_obs[6:], None)
+    torch.testing.assert_close(twice["policy"][6:], x)
+    assert mirror_augmentation(vec, None, actions)[0] is None
+
+
+def test_ppo_lag_mirror_augmentation_is_rsl_rls_symmetry_extension(tmp_path):
+    """`ppo_lag.mirror_augmentation` hands rsl_rl's PPO the project's reflection: its mini-batches are doubled
+    with mirrored states, its config.json stays JSON, and a robot without a mirror image refuses it."""
+    import copy
+    import json
+
+    from rsl_rl.runners import OnPolicyRunner
+
+    from legged_cmorl.envs.rsl_rl_env import env_mirror, mirror_augmentation
+    from legged_cmorl.runner.ppo_lag import ppo_lag_config, run
+
+    config = ppo_lag_config("quadruped", 2, 16, 0, ["ppo_lag.mirror_augmentation=true", "run.steps_per_env=8",
+                                                    "ppo_lag.num_mini_batches=2"])
+    cfg = config.train_cfg()
+    assert cfg["algorithm"]["symmetry_cfg"]["use_data_augmentation"] is True
+    assert "symmetry_cfg" not in ppo_lag_config("biped", 2, 16, 0, []).train_cfg()["algorithm"]
+    # the quadruped's training recipe sets the bare key mirror_augmentation, which every method with the field takes
+    assert ppo_lag_config("quadruped", 2, 16, 0, []).ppo_lag.mirror_augmentation is True
+    torch.manual_seed(0)
+    vec = RslRlVecEnv(make("quadruped", num_envs=16, seed=0), preference=[1.0, 0.0])
+    runner = OnPolicyRunner(vec, copy.deepcopy(cfg), log_dir=None, device="cpu")
+    assert runner.alg.symmetry.data_augmentation_func is mirror_augmentation
+    seen = []
+    runner.alg.symmetry.data_augmentation_func = lambda **kw: seen.append(kw["obs"]) or mirror_augmentation(**kw)
+    runner.learn(num_learning_iterations=1)
+    batches = [o for o in seen if o is not None]  # rsl_rl also mirrors the action means alone, for its log
+    assert len(batches) == 5 * 2 and all(len(o) == 16 * 8 // 2 for o in batches)  # 5 epochs x 2 mini-batches
+    assert all(torch.isfinite(p).all() for p in runner.alg.actor.parameters())
+
+    summary = run(config, tmp_path / "run", console=None)
+    assert summary["iterations"] == 2
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["ppo_lag"]["mirror_augmentation"] is True and saved["rsl_rl"] == cfg
+
+    class NoMirror:
+        task, mirror = "lopsided", None
+
+    with pytest.raises(ValueError, match="mirror image"):
+        env_mirror(NoMirror())

@@ -72,8 +72,9 @@ def test_ppo_lag_takes_the_defaults_it_has_a_field_for() -> None:
     assert task_default_items(PpoLagConfig(), "biped") == ["run.iterations=500", "ppo_lag.cost_margin=0.5"]
     assert ppo_lag_config("biped", iterations=3, overrides=["cost_margin=0.3"]).ppo_lag.cost_margin == 0.3
     quadruped = ppo_lag_config("quadruped")
-    assert quadruped.run.iterations == 700
+    assert (quadruped.run.iterations, quadruped.ppo_lag.mirror_augmentation) == (700, True)
     quadruped.run.iterations = PpoLagConfig().run.iterations
+    quadruped.ppo_lag.mirror_augmentation = False
     assert quadruped.to_dict() == PpoLagConfig().to_dict()
     assert task_default_items(TrainConfig(), "no-such-task") == []  # the env reports an unknown task
 
@@ -82,6 +83,7 @@ def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
     assert (default_iterations("quadruped"), default_iterations("biped")) == (700, 500)
     assert expected_changes("ls", [], "biped") == {"comoga.cost_margin=0.5", "comoga.warmup_iterations=300"}
     assert expected_changes("ppo-lag", [], "biped") == {"ppo_lag.cost_margin=0.5"}
+    assert expected_changes("ppo-lag", [], "quadruped") == {"ppo_lag.mirror_augmentation=true"}
     assert expected_changes("ls", [], "quadruped") == {"comoga.mirror_augmentation=true",
                                                         "comoga.hold_unweighted_objectives=false"}
     # a --set on top of the recipe, and one restating it, validate against the task's configs

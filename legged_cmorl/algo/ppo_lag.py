@@ -14,6 +14,7 @@ from typing import Any
 
 from legged_cmorl.algo.modules import NetworkConfig
 from legged_cmorl.algo.registry import Algorithm
+from legged_cmorl.envs.rsl_rl_env import MIRROR_AUGMENTATION
 from legged_cmorl.settings import Check
 
 
@@ -41,6 +42,9 @@ class PpoLagSettings:
     fall_cost: float = 1.0
     # the multipliers chase d * (1 - cost_margin), as comoga.cost_margin (same margin, same comparison)
     cost_margin: float = 0.15
+    # rsl_rl's symmetry extension: every mini-batch also holds the left/right mirror image of its states and actions
+    # (`legged_cmorl.envs.rsl_rl_env.mirror_augmentation`), the counterpart of comoga.mirror_augmentation
+    mirror_augmentation: bool = False
 
 
 def ppo_lag_checks(p: PpoLagSettings, num_envs: int, steps_per_env: int) -> list[Check]:
@@ -79,6 +83,8 @@ def rsl_rl_train_cfg(p: PpoLagSettings, network: NetworkConfig, steps_per_env: i
             "clip_param": p.clip_param, "gamma": p.gamma, "lam": p.lam, "value_loss_coef": p.value_loss_coef,
             "entropy_coef": p.entropy_coef, "learning_rate": p.learning_rate, "max_grad_norm": p.max_grad_norm,
             "schedule": p.schedule, "desired_kl": p.desired_kl,
+            **({"symmetry_cfg": {"use_data_augmentation": True, "use_mirror_loss": False,
+                                 "data_augmentation_func": MIRROR_AUGMENTATION}} if p.mirror_augmentation else {}),
         },
         "actor": {"class_name": "MLPModel", "hidden_dims": list(net.actor_hidden), "activation": net.activation,
                   "obs_normalization": True,

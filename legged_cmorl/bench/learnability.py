@@ -1,9 +1,10 @@
 """`legged-cmorl bench learnability`: can stock PPO learn to follow commands on this task?
 
-Stock rsl_rl PPO (`OnPolicyRunner`, untouched, configured as the `ppo-lag` baseline: same networks and PPO settings)
-trains on velocity tracking alone: the env's rsl_rl adapter with the one-hot preference of the first objective and
-no cost, the task's default domain randomisation on, for the default run's budget. The deterministic policy is then
-scored by the tracking evaluation (`legged_cmorl.evaluate.tracking`) on the task's command grid, without and with
+Stock rsl_rl PPO (`OnPolicyRunner`, untouched, configured as the `ppo-lag` baseline: same networks and PPO settings,
+the task's recipe included, e.g. the quadruped's mirror augmentation through rsl_rl's symmetry extension) trains on
+velocity tracking alone: the env's rsl_rl adapter with the one-hot preference of the first objective and no cost,
+the task's default domain randomisation on, for the default run's budget. The deterministic policy is then scored
+by the tracking evaluation (`legged_cmorl.evaluate.tracking`) on the task's command grid, without and with
 randomisation and pushes. A task that PPO cannot learn to track is a broken learning problem, whatever the
 multi-objective trainer on top of it does; this is the check.
 

@@ -3,6 +3,9 @@
 reward = preference . objectives - cost_weights . costs (a fixed linear scalarisation with a fixed cost penalty:
 the classic baseline CoMOGA is compared against). The preference is appended to every observation, so a policy
 trained here has the universal policy's input layout [obs, w].
+
+`mirror_augmentation` is the data-augmentation function of rsl_rl's symmetry extension (`symmetry_cfg`) for these
+envs: each mini-batch gains the left/right mirror image of its states and actions (`legged_cmorl.envs.mirror`).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from legged_cmorl.envs.env import LocomotionEnv
+from legged_cmorl.envs.mirror import Mirror
 from legged_cmorl.envs.scalarise import check_cost_weights, check_preference
 
 
@@ -64,3 +68,34 @@ class RslRlVecEnv(VecEnv):
             | {f"/cost/{k}": float(costs[:, i].mean()) for i, k in enumerate(self.env.constraint_names)},
         }
         return self._obs, torch.from_numpy(reward.astype(np.float32)).to(self.device), dones, extras
+
+
+# The rsl_rl symmetry extension's `data_augmentation_func` for these envs (a string in a train_cfg, which stays JSON).
+MIRROR_AUGMENTATION = "legged_cmorl.envs.rsl_rl_env:mirror_augmentation"
+
+
+def env_mirror(env: LocomotionEnv) -> Mirror:
+    """The task's left/right reflection (ValueError for a robot that is not its own mirror image)."""
+    mirror = env.mirror
+    if mirror is None:
+        raise ValueError(f"task {env.task!r} has no left/right mirror map (`env.mirror`): mirror augmentation "
+                         "needs a robot that is its own mirror image")
+    return mirror
+
+
+def mirror_augmentation(env: RslRlVecEnv, obs: TensorDict | None = None, actions: torch.Tensor | None = None
+                        ) -> tuple[TensorDict | None, torch.Tensor | None]:
+    """rsl_rl's symmetry contract: each given batch followed by its mirror image, [2B, ...] (None where not given).
+
+    The observation's task part is reflected; the appended preference w is not (the objectives and costs of a
+    state and of its mirror image are equal, so one w scores both).
+    """
+    mirror = env_mirror(env.env)
+    n = len(mirror.obs.index)  # the task observation; the preference follows it
+    out_obs = out_actions = None
+    if obs is not None:
+        reflected = {group: torch.cat([mirror.obs(x[..., :n]), x[..., n:]], dim=-1) for group, x in obs.items()}
+        out_obs = torch.cat([obs, TensorDict(reflected, batch_size=obs.batch_size, device=obs.device)], dim=0)
+    if actions is not None:
+        out_actions = torch.cat([actions, mirror.action(actions)], dim=0)
+    return out_obs, out_actions
