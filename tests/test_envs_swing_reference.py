@@ -63,3 +63,19 @@ def test_swing_lift_and_stance_reference_agree_on_the_biped() -> None:
     np.testing.assert_array_equal(lift[ref], 0.0)
     assert np.all(lift[local > g.duty] > 0)  # positive through the whole swing after its first instant
     assert np.all(~ref[local > g.duty])
+
+
+def test_the_swing_term_reflects_as_the_mirror_map_does() -> None:
+    """Mirror augmentation stays consistent with the swing on: the mirror image of a state sits half a period
+    away on the clock (`envs.mirror`), and there the swing term is the mirror image of this one's."""
+    env = make("biped", num_envs=1, randomize=False, swing_reference=1.0)
+    mirror, pose = env.mirror, np.asarray(env.robot.gait.swing_pose)
+    offsets, duty = np.asarray(env.robot.gait.phase_offsets), env.robot.gait.duty
+    standing = np.zeros(1, dtype=bool)
+    lifted = 0
+    for phase in np.linspace(0.0, 1.0, 41):
+        here = terms.swing_lift(np.array([phase]), offsets, duty, standing) @ pose
+        there = terms.swing_lift(np.array([phase + 0.5]), offsets, duty, standing) @ pose
+        np.testing.assert_allclose(mirror.action(here), there, atol=1e-12)
+        lifted += int(np.abs(here).max() > 0.1)
+    assert lifted > 10  # the check ran through swing phases, not only stance
