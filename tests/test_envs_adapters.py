@@ -168,5 +168,9 @@ def test_ppo_lag_mirror_augmentation_is_rsl_rls_symmetry_extension(tmp_path):
     class NoMirror:
         task, mirror = "lopsided", None
 
-    with pytest.raises(ValueError, match="mirror image"):
-        env_mirror(NoMirror())
+    class NoMirrorAttribute:  # as an MO-Gymnasium task
+        task = "mo-gymnasium:mo-hopper-v5"
+
+    for env in (NoMirror(), NoMirrorAttribute()):
+        with pytest.raises(ValueError, match="mirror image"):
+            env_mirror(env)

@@ -11,6 +11,7 @@ envs: each mini-batch gains the left/right mirror image of its states and action
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -74,9 +75,9 @@ class RslRlVecEnv(VecEnv):
 MIRROR_AUGMENTATION = "legged_cmorl.envs.rsl_rl_env:mirror_augmentation"
 
 
-def env_mirror(env: LocomotionEnv) -> Mirror:
+def env_mirror(env: Any) -> Mirror:
     """The task's left/right reflection (ValueError for a robot that is not its own mirror image)."""
-    mirror = env.mirror
+    mirror = getattr(env, "mirror", None)  # MO-Gymnasium tasks have none
     if mirror is None:
         raise ValueError(f"task {env.task!r} has no left/right mirror map (`env.mirror`): mirror augmentation "
                          "needs a robot that is its own mirror image")
