@@ -139,7 +139,8 @@ def test_ppo_lag_mirror_augmentation_is_rsl_rls_symmetry_extension(tmp_path):
 
     from rsl_rl.runners import OnPolicyRunner
 
-    from legged_cmorl.envs.rsl_rl_env import env_mirror, mirror_augmentation
+    from legged_cmorl.envs.mirror import required_mirror
+    from legged_cmorl.envs.rsl_rl_env import mirror_augmentation
     from legged_cmorl.runner.ppo_lag import ppo_lag_config, run
 
     config = ppo_lag_config("quadruped", 2, 16, 0, ["ppo_lag.mirror_augmentation=true", "run.steps_per_env=8",
@@ -173,4 +174,4 @@ def test_ppo_lag_mirror_augmentation_is_rsl_rls_symmetry_extension(tmp_path):
 
     for env in (NoMirror(), NoMirrorAttribute()):
         with pytest.raises(ValueError, match="mirror image"):
-            env_mirror(env)
+            required_mirror(env, "ppo_lag.mirror_augmentation")

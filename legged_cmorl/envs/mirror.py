@@ -22,6 +22,7 @@ observation without that structure has no mirror (`mirror_maps` returns None).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -69,6 +70,16 @@ class Mirror:
 
     obs: SignedPermutation
     action: SignedPermutation
+
+
+def required_mirror(env: Any, setting: str) -> Mirror:
+    """`env.mirror`, for a `setting` that needs it: ValueError naming the setting for an env without one (a robot
+    that is not its own mirror image, or a task with no `mirror` at all, such as an MO-Gymnasium env)."""
+    mirror = getattr(env, "mirror", None)
+    if mirror is None:
+        raise ValueError(f"{setting}: this env has no left/right mirror map (`env.mirror`: a locomotion task on a "
+                         "robot that is its own mirror image has one)")
+    return mirror
 
 
 def _posed(model: mujoco.MjModel, qpos: np.ndarray) -> mujoco.MjData:

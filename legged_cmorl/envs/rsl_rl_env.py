@@ -11,7 +11,6 @@ envs: each mini-batch gains the left/right mirror image of its states and action
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import torch
@@ -19,7 +18,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from legged_cmorl.envs.env import LocomotionEnv
-from legged_cmorl.envs.mirror import Mirror
+from legged_cmorl.envs.mirror import required_mirror
 from legged_cmorl.envs.scalarise import check_cost_weights, check_preference
 
 
@@ -75,15 +74,6 @@ class RslRlVecEnv(VecEnv):
 MIRROR_AUGMENTATION = "legged_cmorl.envs.rsl_rl_env:mirror_augmentation"
 
 
-def env_mirror(env: Any) -> Mirror:
-    """The task's left/right reflection (ValueError for a robot that is not its own mirror image)."""
-    mirror = getattr(env, "mirror", None)  # MO-Gymnasium tasks have none
-    if mirror is None:
-        raise ValueError(f"task {env.task!r} has no left/right mirror map (`env.mirror`): mirror augmentation "
-                         "needs a robot that is its own mirror image")
-    return mirror
-
-
 def mirror_augmentation(env: RslRlVecEnv, obs: TensorDict | None = None, actions: torch.Tensor | None = None
                         ) -> tuple[TensorDict | None, torch.Tensor | None]:
     """rsl_rl's symmetry contract: each given batch followed by its mirror image, [2B, ...] (None where not given).
@@ -91,7 +81,7 @@ def mirror_augmentation(env: RslRlVecEnv, obs: TensorDict | None = None, actions
     The observation's task part is reflected; the appended preference w is not (the objectives and costs of a
     state and of its mirror image are equal, so one w scores both).
     """
-    mirror = env_mirror(env.env)
+    mirror = required_mirror(env.env, "ppo_lag.mirror_augmentation")
     n = len(mirror.obs.index)  # the task observation; the preference follows it
     out_obs = out_actions = None
     if obs is not None:

@@ -109,7 +109,7 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     from legged_cmorl.algo.multipliers import LagrangeMultipliers
     from legged_cmorl.algo.ppo_lag_env import PreferenceLagrangianVecEnv
     from legged_cmorl.envs import make
-    from legged_cmorl.envs.rsl_rl_env import env_mirror
+    from legged_cmorl.envs.mirror import required_mirror
     from legged_cmorl.runner.ppo_lag_checkpoints import save_ppo_lag_checkpoint
 
     validate_ppo_lag(config)
@@ -117,7 +117,7 @@ def run(config: PpoLagConfig, run_dir: str | Path, force: bool = False,
     run_dir = Path(run_dir)
     env = make(run_cfg.task, num_envs=run_cfg.num_envs, seed=run_cfg.seed, **run_cfg.env_overrides)
     if p.mirror_augmentation:
-        env_mirror(env)  # refuses a robot without a mirror image before anything is written
+        required_mirror(env, "ppo_lag.mirror_augmentation")  # refused before anything is written
     _prepare_run_dir(run_dir, force)  # only after the env accepted the task and its overrides
     train_cfg = config.train_cfg()
     document = {"format": FORMAT, **config.to_dict(), "rsl_rl": copy.deepcopy(train_cfg),

@@ -25,6 +25,7 @@ from legged_cmorl.algo.modules import build_actor, build_critic
 from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.algo.storage import RolloutStorage
 from legged_cmorl.checkpoint import CheckpointError, make_payload
+from legged_cmorl.envs.mirror import required_mirror
 from legged_cmorl.policy import validate_preference
 from legged_cmorl.runner.config import TrainConfig, scheduled_thresholds, training_thresholds
 
@@ -89,10 +90,7 @@ class Trainer:
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.trained_thresholds = training_thresholds(env.constraint_thresholds, c.cost_margin)
-        mirror = getattr(env, "mirror", None) if c.mirror_augmentation else None
-        if c.mirror_augmentation and mirror is None:
-            raise ValueError("comoga.mirror_augmentation: this env has no left/right mirror map (`env.mirror`: a "
-                             "locomotion task on a robot that is its own mirror image has one)")
+        mirror = required_mirror(env, "comoga.mirror_augmentation") if c.mirror_augmentation else None
         self.updater = ComogaUpdater(self.actor, self.critic, c, self._thresholds_at(0), self.generator,
                                      aggregate_fn, floor, run.algo, self.reducer, mirror)
         self.storage = RolloutStorage(run.steps_per_env, env.num_envs, env.obs_dim, env.action_dim,
