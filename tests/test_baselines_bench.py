@@ -140,3 +140,43 @@ def test_bench_settings_are_what_the_trainer_runs_with(tmp_path: Path) -> None:
     assert result["status"] == "ok", result
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["comoga"]["fall_cost"] == 3.0 and config["run"]["algo"] == "ls"
+
+
+def _numbers(run_dir: Path) -> list[dict]:
+    """A run's metrics.jsonl rows without its timings (time/*, perf/*, the QP's solve times): what may differ
+    between two trainings of one run."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    timing = ("time/", "perf/", "step/qp_solve_time")
+    return [{k: v for k, v in row.items() if not k.startswith(timing)} for row in rows]
+
+
+def test_runs_trained_two_at_a_time_equal_runs_trained_one_after_the_other(tmp_path: Path, capsys) -> None:
+    common = ["bench", "learn", "--budget", "96", "--seeds", "1", "--algos", "ls,ppo-lag", "--num-envs", "8",
+              "--steps-per-env", "4", "--grid", "2", "--episodes", "1", "--horizon", "0.2", "--json"]
+    assert cli_main([*common, "--out", str(tmp_path / "one"), "--jobs", "1"]) == 0
+    one = json.loads(capsys.readouterr().out)
+    assert cli_main([*common, "--out", str(tmp_path / "two"), "--jobs", "2"]) == 0
+    captured = capsys.readouterr()
+    two = json.loads(captured.out)
+    assert one["jobs"] == 1 and two["jobs"] == 2
+    for algo in ("ls", "ppo-lag"):
+        a, b = one["methods"][algo]["runs"][0], two["methods"][algo]["runs"][0]
+        assert a["status"] == b["status"] == "ok", (a, b)
+        assert _numbers(Path(a["run_dir"])) == _numbers(Path(b["run_dir"])) and len(_numbers(Path(a["run_dir"]))) == 3
+        for key in ("hypervolume", "expected_utility", "worst_violation", "speed_end_max_lin_error"):
+            assert a[key] == b[key], key
+    assert captured.err.count("bench learn: training") == 2
+
+
+def test_a_refused_run_folder_fails_that_run_alone(tmp_path: Path, capsys) -> None:
+    """A seed whose folder holds another run is refused; the method's other seeds still train (a refusal is not a
+    verdict on the method)."""
+    out = tmp_path / "bench"
+    (out / "runs" / "ls-seed0").mkdir(parents=True)
+    (out / "runs" / "ls-seed0" / "config.json").write_text("{}")
+    assert cli_main(["bench", "learn", "--budget", "32", "--seeds", "2", "--algos", "ls", "--num-envs", "8",
+                     "--steps-per-env", "4", "--grid", "2", "--episodes", "1", "--horizon", "0.2", "--out", str(out),
+                     "--json", "--jobs", "2"]) == 0
+    runs = json.loads(capsys.readouterr().out)["methods"]["ls"]["runs"]
+    assert runs[0]["status"] == "failed" and "already holds a run" in runs[0]["error"]
+    assert runs[1]["status"] == "ok" and runs[1]["hypervolume"] is not None

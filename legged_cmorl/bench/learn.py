@@ -8,12 +8,11 @@ method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`, `network.
 trains the task's training length (the quadruped 700 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
-and, from the budget, the same number of iterations): an rsl_rl-trained method (ppo-lag) through
-`legged_cmorl.runner.ppo_lag.train_ppo_lag` in this process; the universal trainer's methods (comoga, ls, lag,
-cagrad-lag: `legged_cmorl.algo.registry`) through `legged_cmorl.cli.main(["train", ...])` in a subprocess, so a
-method the trainer does not accept yet fails visibly (its error is in the table) instead of being skipped. Every
-run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid, commands and horizon,
-and RUN_DIR/eval/ is written as `legged-cmorl eval` would.
+and, from the budget, the same number of iterations), through `legged-cmorl train --algo ALGO` in a subprocess
+(`--jobs N` of them at a time; a run's numbers do not depend on what runs beside it), so a method the trainer does
+not accept fails visibly (its error is in the table) instead of being skipped. Every run that trained is then
+evaluated, one after the other, with `legged_cmorl.evaluate` on the same preference grid, commands and horizon, and
+RUN_DIR/eval/ is written as `legged-cmorl eval` would.
 
 Per method, mean and std (sample, over the seeds that finished) of: hypervolume, sparsity, expected utility, own
 utility, worst constraint violation over the grid (max over points and constraints of cost - threshold, per step,
@@ -24,6 +23,7 @@ same process (the field's default baseline). Writes OUT/learn.json, OUT/learn.md
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
 import os
@@ -31,6 +31,7 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +111,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reuse", action="store_true",
                         help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
                              "instead of training it again (others train as usual)")
+    parser.add_argument("--jobs", type=_positive, default=1,
+                        help="runs trained at a time, each its own process (default 1; wall times then include "
+                             "the load of the others)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a training setting for every method whose config has the key's section (run.* and "
                              "network.* reach all, comoga.* the four trainer methods, ppo_lag.* ppo-lag); "
@@ -182,6 +186,8 @@ def expected_changes(algo: str, settings: list[str], task: str) -> set[str]:
 # ------------------------------------------------------------------------------------------------------ training
 def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
                       run_dir: Path, force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Train one run with `legged-cmorl train` in a subprocess: the training row (status, wall times; the
+    trainer's last error line, exit status and command when it failed)."""
     argv = ["train", "--task", task, "--algo", algo, "--iterations", str(iterations), "--num-envs", str(num_envs),
             "--seed", str(seed), "--run-dir", str(run_dir), "--no-progress", "--set", f"run.steps_per_env={steps}"]
     for item in settings:
@@ -215,22 +221,15 @@ def training_wall_time(run_dir: Path) -> float:
     return float(np.sum(times))
 
 
-def _train_in_process(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int, run_dir: Path,
-                      force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
-    """An rsl_rl-trained method, in this process (rsl_rl's runner has no subprocess entry of its own here)."""
-    from legged_cmorl.runner.ppo_lag import train_ppo_lag
-
-    if algo != "ppo-lag":
-        raise ValueError(f"{algo}: only ppo-lag trains through rsl_rl's runner")
-
-    start = time.perf_counter()
-    try:
-        summary = train_ppo_lag(task, iterations=iterations, num_envs=num_envs, seed=seed, run_dir=run_dir,
-                                overrides=[f"run.steps_per_env={steps}", *settings], force=force, console=None)
-    except Exception as exc:  # reported in the table like a failed subprocess
-        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                "process_wall_s": time.perf_counter() - start}
-    return {"status": "ok", "process_wall_s": time.perf_counter() - start, "wall_time_s": summary["wall_time_s"]}
+def train_runs(pending: list[tuple[str, int, Path]], jobs: int,
+               train_one: Callable[[str, int, Path], dict[str, Any]]) -> dict[tuple[str, int], dict[str, Any]]:
+    """`train_one(algo, seed, run_dir)` for every pending run, `jobs` at a time (each call waits on its own
+    subprocess, so threads suffice): the training rows by (algo, seed), whatever order they finish in."""
+    if jobs == 1:
+        return {(algo, seed): train_one(algo, seed, run_dir) for algo, seed, run_dir in pending}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {(algo, seed): pool.submit(train_one, algo, seed, run_dir) for algo, seed, run_dir in pending}
+        return {key: future.result() for key, future in futures.items()}
 
 
 def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
@@ -401,8 +400,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
 def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], num_envs: int, steps_per_env: int,
                   out: Path, grid: int | None = None, episodes: int = 4, horizon: float = 10.0,
                   force: bool = False, reuse: bool = False, overrides: list[str] | None = None,
-                  log=None) -> dict[str, Any]:
-    from legged_cmorl.algo.registry import get_algorithm
+                  jobs: int = 1, log=None) -> dict[str, Any]:
     from legged_cmorl.envs import make
     from legged_cmorl.evaluate.curves import load_curve, plot_learning_curves
     from legged_cmorl.runner.task_defaults import task_defaults
@@ -422,22 +420,35 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
     methods: dict[str, dict[str, Any]] = {}
     curves: dict[str, list[dict[str, np.ndarray]]] = {}
     total_start = time.perf_counter()
+    trained: dict[tuple[str, int], dict[str, Any]] = {}
+    pending: list[tuple[str, int, Path]] = []
+    for algo in algos:
+        for seed in range(seeds):
+            run_dir = out / "runs" / f"{algo}-seed{seed}"
+            row = (reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, tuple(settings[algo]))
+                   if reuse else None)
+            if row is None:
+                pending.append((algo, seed, run_dir))
+            else:
+                print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
+                trained[algo, seed] = row
+
+    def train_one(algo: str, seed: int, run_dir: Path) -> dict[str, Any]:
+        print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
+              flush=True)
+        row = _train_subprocess(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force,
+                                tuple(settings[algo]))
+        if row["status"] != "ok":
+            print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
+        return row
+
+    trained.update(train_runs(pending, jobs, train_one))
     for algo in algos:
         runs = []
         for seed in range(seeds):
             run_dir = out / "runs" / f"{algo}-seed{seed}"
-            own = tuple(settings[algo])
-            train = (reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, own)
-                     if reuse else None)
-            if train is None:
-                print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
-                      flush=True)
-                trains = _train_in_process if get_algorithm(algo).trainer == "rsl_rl" else _train_subprocess
-                train = trains(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force, own)
-            else:
-                print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
-            row = {"seed": seed, "run_dir": str(run_dir), **train}
-            if train["status"] == "ok":
+            row = {"seed": seed, "run_dir": str(run_dir), **trained[algo, seed]}
+            if row["status"] == "ok":
                 try:
                     result = _evaluate(run_dir, grid, episodes, horizon)
                     result.pop("report")
@@ -445,19 +456,12 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
                     curves.setdefault(algo, []).append(load_curve(run_dir))
                 except Exception as exc:
                     row.update(status="eval failed", error=f"{type(exc).__name__}: {exc}")
-            else:
-                print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
             runs.append(row)
-            if train["status"] != "ok" and train.get("returncode") == 2:
-                # the trainer rejected the method itself (a usage error): other seeds would fail the same way
-                runs += [{"seed": s, "status": "failed", "error": row["error"], "skipped_after_usage_error": True}
-                         for s in range(seed + 1, seeds)]
-                break
         methods[algo] = {**summarise(runs), "runs": runs}
     doc: dict[str, Any] = {
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
-        "seeds": list(range(seeds)), "algos": algos, "settings": settings,
+        "seeds": list(range(seeds)), "algos": algos, "settings": settings, "jobs": jobs,
         "task_defaults": task_defaults(task),
         "eval": {"grid": next((r["grid"] for m in methods.values() for r in m["runs"] if "grid" in r), grid),
                  "episodes": episodes, "horizon_s": horizon},
@@ -480,7 +484,7 @@ def main(args: argparse.Namespace) -> int:
         algos = args.algos or list(all_algos())
         doc = run_benchmark(args.task, args.budget, args.seeds, algos, args.num_envs, args.steps_per_env, out,
                             grid=args.grid, episodes=args.episodes, horizon=args.horizon, force=args.force,
-                            reuse=args.reuse, overrides=args.overrides)
+                            reuse=args.reuse, overrides=args.overrides, jobs=args.jobs)
     except ValueError as exc:
         print(f"legged-cmorl bench learn: error: {exc}", file=sys.stderr)
         return 2
