@@ -9,10 +9,10 @@ trains the task's training length (the quadruped 700 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
 and, from the budget, the same number of iterations), through `legged-cmorl train --algo ALGO` in a subprocess
-(`--jobs N` of them at a time; a run's numbers do not depend on what runs beside it), so a method the trainer does
-not accept fails visibly (its error is in the table) instead of being skipped. Every run that trained is then
-evaluated, one after the other, with `legged_cmorl.evaluate` on the same preference grid, commands and horizon, and
-RUN_DIR/eval/ is written as `legged-cmorl eval` would.
+so a method the trainer does not accept fails visibly (its error is in the table) instead of being skipped. Every
+run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid, commands and horizon,
+and RUN_DIR/eval/ is written as `legged-cmorl eval` would. `--jobs N` trains and evaluates N runs at a time, each
+in subprocesses of its own; a run's numbers do not depend on what runs beside it.
 
 Per method, mean and std (sample, over the seeds that finished) of: hypervolume, sparsity, expected utility, own
 utility, worst constraint violation over the grid (max over points and constraints of cost - threshold, per step,
@@ -112,8 +112,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
                              "instead of training it again (others train as usual)")
     parser.add_argument("--jobs", type=_positive, default=1,
-                        help="runs trained at a time, each its own process (default 1; wall times then include "
-                             "the load of the others)")
+                        help="runs trained and evaluated at a time, each in processes of its own (default 1; wall "
+                             "times then include the load of the others)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a training setting for every method whose config has the key's section (run.* and "
                              "network.* reach all, comoga.* the four trainer methods, ppo_lag.* ppo-lag); "
@@ -221,14 +221,14 @@ def training_wall_time(run_dir: Path) -> float:
     return float(np.sum(times))
 
 
-def train_runs(pending: list[tuple[str, int, Path]], jobs: int,
-               train_one: Callable[[str, int, Path], dict[str, Any]]) -> dict[tuple[str, int], dict[str, Any]]:
-    """`train_one(algo, seed, run_dir)` for every pending run, `jobs` at a time (each call waits on its own
-    subprocess, so threads suffice): the training rows by (algo, seed), whatever order they finish in."""
+def run_all(runs: list[tuple[str, int, Path]], jobs: int,
+            one: Callable[[str, int, Path], dict[str, Any]]) -> dict[tuple[str, int], dict[str, Any]]:
+    """`one(algo, seed, run_dir)` for every run, `jobs` at a time (each call waits on its own subprocesses, so
+    threads suffice): the rows by (algo, seed), whatever order they finish in."""
     if jobs == 1:
-        return {(algo, seed): train_one(algo, seed, run_dir) for algo, seed, run_dir in pending}
+        return {(algo, seed): one(algo, seed, run_dir) for algo, seed, run_dir in runs}
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {(algo, seed): pool.submit(train_one, algo, seed, run_dir) for algo, seed, run_dir in pending}
+        futures = {(algo, seed): pool.submit(one, algo, seed, run_dir) for algo, seed, run_dir in runs}
         return {key: future.result() for key, future in futures.items()}
 
 
@@ -303,6 +303,21 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
             "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
             **tracking_summary(tracking),
             "eval_wall_s": time.perf_counter() - start, "report": report}
+
+
+def _evaluate_subprocess(run_dir: Path, grid: int | None, episodes: int, horizon: float) -> dict[str, Any]:
+    """`_evaluate`'s result (without the report) from a subprocess, so that runs evaluate beside each other
+    (matplotlib's plotting is not thread-safe); RuntimeError with its last error line when it fails."""
+    code = ("import json, sys; from pathlib import Path; from legged_cmorl.bench.learn import _evaluate; "
+            "grid = None if sys.argv[2] == '-' else int(sys.argv[2]); "
+            "result = _evaluate(Path(sys.argv[1]), grid, int(sys.argv[3]), float(sys.argv[4])); "
+            "result.pop('report'); print(json.dumps(result))")
+    args = [str(run_dir), "-" if grid is None else str(grid), str(episodes), repr(float(horizon))]
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    if proc.returncode != 0:
+        lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+        raise RuntimeError(lines[-1] if lines else f"evaluation exited with status {proc.returncode}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 # ------------------------------------------------------------------------------------------------------ summary
@@ -420,44 +435,50 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
     methods: dict[str, dict[str, Any]] = {}
     curves: dict[str, list[dict[str, np.ndarray]]] = {}
     total_start = time.perf_counter()
-    trained: dict[tuple[str, int], dict[str, Any]] = {}
-    pending: list[tuple[str, int, Path]] = []
+    trained: dict[tuple[str, int], dict[str, Any]] = {}  # the runs --reuse takes as they are
+    runs: list[tuple[str, int, Path]] = []
     for algo in algos:
         for seed in range(seeds):
             run_dir = out / "runs" / f"{algo}-seed{seed}"
+            runs.append((algo, seed, run_dir))
             row = (reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, tuple(settings[algo]))
                    if reuse else None)
-            if row is None:
-                pending.append((algo, seed, run_dir))
-            else:
+            if row is not None:
                 print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
                 trained[algo, seed] = row
 
-    def train_one(algo: str, seed: int, run_dir: Path) -> dict[str, Any]:
-        print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
-              flush=True)
-        row = _train_subprocess(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force,
-                                tuple(settings[algo]))
-        if row["status"] != "ok":
+    def train_and_evaluate(algo: str, seed: int, run_dir: Path) -> dict[str, Any]:
+        train = trained.get((algo, seed))
+        if train is None:
+            print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
+                  flush=True)
+            train = _train_subprocess(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force,
+                                      tuple(settings[algo]))
+        row = {"seed": seed, "run_dir": str(run_dir), **train}
+        if train["status"] != "ok":
             print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
+            return row
+        try:
+            if jobs == 1:
+                result = _evaluate(run_dir, grid, episodes, horizon)
+                result.pop("report")
+            else:
+                result = _evaluate_subprocess(run_dir, grid, episodes, horizon)
+            row.update(result)
+        except Exception as exc:
+            row.update(status="eval failed", error=f"{type(exc).__name__}: {exc}")
         return row
 
-    trained.update(train_runs(pending, jobs, train_one))
+    rows = run_all(runs, jobs, train_and_evaluate)
     for algo in algos:
-        runs = []
-        for seed in range(seeds):
-            run_dir = out / "runs" / f"{algo}-seed{seed}"
-            row = {"seed": seed, "run_dir": str(run_dir), **trained[algo, seed]}
+        method_runs = [rows[algo, seed] for seed in range(seeds)]
+        for row in method_runs:
             if row["status"] == "ok":
                 try:
-                    result = _evaluate(run_dir, grid, episodes, horizon)
-                    result.pop("report")
-                    row.update(result)
-                    curves.setdefault(algo, []).append(load_curve(run_dir))
-                except Exception as exc:
+                    curves.setdefault(algo, []).append(load_curve(Path(row["run_dir"])))
+                except (OSError, ValueError) as exc:
                     row.update(status="eval failed", error=f"{type(exc).__name__}: {exc}")
-            runs.append(row)
-        methods[algo] = {**summarise(runs), "runs": runs}
+        methods[algo] = {**summarise(method_runs), "runs": method_runs}
     doc: dict[str, Any] = {
         "benchmark": "learn", "task": task, "budget_env_steps": budget, "iterations": iterations,
         "num_envs": num_envs, "steps_per_env": steps_per_env, "env_steps_per_run": iterations * per_iteration,
