@@ -166,6 +166,8 @@ def test_runs_trained_two_at_a_time_equal_runs_trained_one_after_the_other(tmp_p
         for key in ("hypervolume", "expected_utility", "worst_violation", "speed_end_max_lin_error"):
             assert a[key] == b[key], key
     assert captured.err.count("bench learn: training") == 2
+    assert "2 runs trained and evaluated at a time" in (tmp_path / "two" / "learn.md").read_text()
+    assert "at a time" not in (tmp_path / "one" / "learn.md").read_text()
 
 
 def test_a_refused_run_folder_fails_that_run_alone(tmp_path: Path, capsys) -> None:

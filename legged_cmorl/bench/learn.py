@@ -408,6 +408,8 @@ def markdown_table(doc: dict[str, Any]) -> str:
     if moved:
         settings += "; moved by --set: " + "; ".join(f"{algo}: {', '.join(items)}" for algo, items in moved.items())
     lines += ["", settings + "."]
+    if doc.get("jobs", 1) > 1:
+        lines += ["", f"{doc['jobs']} runs trained and evaluated at a time: the wall times include the others' load."]
     return "\n".join(lines) + "\n"
 
 
