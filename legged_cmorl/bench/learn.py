@@ -8,7 +8,7 @@ method whose config has its section (`comoga.*`, `ppo_lag.*`, `run.*`, `network.
 trains the task's training length (the quadruped 700 iterations, the biped 500).
 
 Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x steps per iteration (so the same batch
-and, from the budget, the same number of iterations), through `legged-cmorl train --algo ALGO` in a subprocess
+and, from the budget, the same number of iterations), through `legged-cmorl train --algo ALGO` in a subprocess,
 so a method the trainer does not accept fails visibly (its error is in the table) instead of being skipped. Every
 run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid, commands and horizon,
 and RUN_DIR/eval/ is written as `legged-cmorl eval` would. `--jobs N` trains and evaluates N runs at a time, each
@@ -184,6 +184,12 @@ def expected_changes(algo: str, settings: list[str], task: str) -> set[str]:
 
 
 # ------------------------------------------------------------------------------------------------------ training
+def _last_error_line(proc: subprocess.CompletedProcess) -> str:
+    """The last non-empty line a failed subprocess wrote (stderr, else stdout): its error, for the table."""
+    lines = [ln for ln in (proc.stderr or proc.stdout or "").strip().splitlines() if ln.strip()]
+    return lines[-1] if lines else f"exit status {proc.returncode}"
+
+
 def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
                       run_dir: Path, force: bool, settings: tuple[str, ...] = ()) -> dict[str, Any]:
     """Train one run with `legged-cmorl train` in a subprocess: the training row (status, wall times; the
@@ -199,10 +205,8 @@ def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, step
     proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
     wall = time.perf_counter() - start
     if proc.returncode != 0:
-        lines = [ln for ln in (proc.stderr or proc.stdout).strip().splitlines() if ln.strip()]
         return {"status": "failed", "returncode": proc.returncode, "process_wall_s": wall,
-                "error": lines[-1] if lines else f"exit status {proc.returncode}",
-                "command": "legged-cmorl " + " ".join(argv)}
+                "error": _last_error_line(proc), "command": "legged-cmorl " + " ".join(argv)}
     # the trainer's own per-iteration times exclude the subprocess's imports and env construction
     wall_train = training_wall_time(run_dir)
     return {"status": "ok", "process_wall_s": wall, "wall_time_s": wall if np.isnan(wall_train) else wall_train}
@@ -315,8 +319,7 @@ def _evaluate_subprocess(run_dir: Path, grid: int | None, episodes: int, horizon
     args = [str(run_dir), "-" if grid is None else str(grid), str(episodes), repr(float(horizon))]
     proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     if proc.returncode != 0:
-        lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
-        raise RuntimeError(lines[-1] if lines else f"evaluation exited with status {proc.returncode}")
+        raise RuntimeError(_last_error_line(proc))
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
