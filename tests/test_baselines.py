@@ -246,7 +246,10 @@ def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys)
     assert main_from_train_args(parser.parse_args(["--algo", "ppo-lag", "--run-dir", str(run_dir)])) == 2
     assert "already holds a run" in capsys.readouterr().err
     assert main_from_train_args(parser.parse_args(["--algo", "ppo-lag", "--resume", str(run_dir)])) == 2
-    assert "--resume" in capsys.readouterr().err
+    assert "--resume continues a run with its own config.json; --algo cannot be changed" in capsys.readouterr().err
+    assert main_from_train_args(parser.parse_args(["--resume", str(run_dir), "--iterations", "2",
+                                                   "--no-progress"])) == 0
+    assert f"resuming {run_dir} at iteration 1" in capsys.readouterr().err
     bad = parser.parse_args(["--algo", "ppo-lag", "--run-dir", str(tmp_path / "b"), "--set", "ppo_lag.gamma=2"])
     assert main_from_train_args(bad) == 2 and "ppo_lag.gamma" in capsys.readouterr().err
 

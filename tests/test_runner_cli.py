@@ -128,7 +128,8 @@ def test_a_run_whose_every_step_blew_up_is_an_error_not_done(tmp_path, capsys):
 
 def test_ppo_lag_is_dispatched_to_the_baseline_runner(tmp_path, capsys):
     assert main(["train", "--algo", "ppo-lag", "--resume", str(tmp_path)]) == 2
-    assert "ppo-lag baseline cannot continue a run" in capsys.readouterr().err
+    assert "--algo cannot be changed" in capsys.readouterr().err  # the run's own config.json names its algorithm
+    # (tests/test_ppo_lag_resume.py continues a ppo-lag run through `train --resume RUN_DIR` alone)
 
 
 def test_bench_update_reports_the_split_and_the_ppo_baseline(capsys):

@@ -79,6 +79,51 @@ class PreferenceLagrangianVecEnv(RslRlVecEnv):
         self._sums = {"objectives": np.zeros(n), "costs": np.zeros(env.num_constraints), "falls": 0, "ended": 0}
         self._last_time = time.perf_counter()
 
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides the next rollouts, between two iterations: the env's own state
+        (`LocomotionEnv.state_dict`), the observation the runner reads next, each env's preference, the preference
+        generator, the iteration count and the multipliers. A fresh wrapper of the same env that loads it steps exactly
+        as this one would (`runner.ppo_lag` resumes a run with it)."""
+        if self._step_in_iteration:
+            raise RuntimeError(f"state_dict: {self._step_in_iteration} steps into a rollout; a resumable state exists "
+                               f"only between iterations")
+        return {"env": self.env.state_dict(), "obs": self._obs["policy"][:, : self.env.obs_dim].cpu().numpy().copy(),
+                "preferences": self._pref_block.copy(), "rng": self.rng.bit_generator.state,
+                "iteration": self.iteration, "multipliers": self.multipliers.values.copy()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore `state_dict()`; ValueError naming a field of the wrong kind or shape (checked before anything
+        changes but the env, whose own load checks its fields first)."""
+        keys = {"env", "obs", "preferences", "rng", "iteration", "multipliers"}
+        if not isinstance(state, dict) or set(state) != keys:
+            found = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"ppo_lag_state.vec: expected the keys {sorted(keys)}, got {found}")
+        shapes = {"obs": (self.num_envs, self.env.obs_dim), "preferences": (self.num_envs, self.env.num_objectives),
+                  "multipliers": (self.env.num_constraints,)}
+        arrays = {}
+        for name, shape in shapes.items():
+            value = state[name]
+            if not isinstance(value, np.ndarray) or value.shape != shape or not np.all(np.isfinite(value)):
+                got = value.shape if isinstance(value, np.ndarray) else type(value).__name__
+                raise ValueError(f"ppo_lag_state.vec.{name}: expected a finite array of shape {shape}, got {got}")
+            arrays[name] = value
+        if np.any(arrays["multipliers"] < 0):
+            raise ValueError("ppo_lag_state.vec.multipliers: expected values >= 0")
+        iteration = state["iteration"]
+        if isinstance(iteration, bool) or not isinstance(iteration, int) or iteration < 0:
+            raise ValueError(f"ppo_lag_state.vec.iteration: expected an integer >= 0, got {iteration!r}")
+        rng = np.random.default_rng()
+        try:
+            rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"ppo_lag_state.vec.rng: not a {type(rng.bit_generator).__name__} state ({exc})") from exc
+        self.env.load_state_dict(state["env"])
+        self.rng = rng
+        self._pref_block = arrays["preferences"].astype(np.float32)
+        self._obs = self._with_preference(arrays["obs"].astype(np.float32))
+        self.multipliers.values = arrays["multipliers"].astype(np.float64)
+        self.iteration = iteration
+
     @property
     def preferences(self) -> np.ndarray:
         """The preference of each env's current episode [B, N] (a copy)."""

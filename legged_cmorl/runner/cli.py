@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 # Idle OpenMP workers sleep instead of spinning: the physics thread pool shares the same cores (set before torch loads).
@@ -85,6 +86,8 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: --algo: {exc}", file=sys.stderr)
         return 2
+    if args.resume is not None and args.algo is None:  # the run's own algorithm decides who continues it
+        rsl_rl = _trained_by_rsl_rl(args.resume)
     if rsl_rl:  # rsl_rl's own runner trains it (legged_cmorl.runner.ppo_lag)
         if args.device != "cpu":
             print(f"error: --device {args.device}: --algo {args.algo} (rsl_rl's runner) trains on the CPU here",
@@ -109,6 +112,18 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return finish(session, session.run(progress=not args.no_progress))
+
+
+def _trained_by_rsl_rl(run_dir: str) -> bool:
+    """Whether the run folder's config.json names an algorithm rsl_rl's runner trains (False when unreadable or
+    unknown: the trainer's resume then says what is wrong with the folder)."""
+    from legged_cmorl.algo.registry import get_algorithm
+
+    try:
+        config = json.loads((Path(run_dir) / "config.json").read_text(encoding="utf-8"))
+        return get_algorithm(config["run"]["algo"]).trainer == "rsl_rl"
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: Any = None,

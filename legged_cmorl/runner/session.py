@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
 import sys
 import time
 from collections.abc import Callable
@@ -24,6 +23,7 @@ from legged_cmorl.checkpoint import load_checkpoint, save_checkpoint
 from legged_cmorl.io import atomic_write_text, remove_stale_temporaries
 from legged_cmorl.runner.config import TrainConfig, load_config_file
 from legged_cmorl.runner.logger import MetricsLogger
+from legged_cmorl.runner.stop_flag import StopFlag
 from legged_cmorl.runner.trainer import Trainer, check_resumable
 
 EnvFactory = Callable[[TrainConfig, int], Any]
@@ -57,36 +57,6 @@ def holds_run(run_dir: Path) -> list[str]:
 def remove_run_temporaries(run_dir: Path) -> list[Path]:
     """The half-written files (config.json, checkpoints) that killed trainers left in the run folder, removed."""
     return remove_stale_temporaries(run_dir) + remove_stale_temporaries(run_dir / "checkpoints")
-
-
-class _StopFlag:
-    """First Ctrl-C: finish the current iteration, checkpoint, stop. Second Ctrl-C: stop now (last checkpoint stays)."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self._previous: Any = None
-
-    def __enter__(self) -> _StopFlag:
-        try:
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-            self._previous_term = signal.signal(signal.SIGTERM, self._handle_term)  # `kill PID`: the same clean stop
-        except ValueError:  # not in the main thread: no handler, Ctrl-C behaves as usual
-            self._previous = None
-        return self
-
-    def _handle_term(self, signum: int, frame: Any) -> None:
-        self.stop = True
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.stop = True
-        print("\ninterrupt: finishing this iteration and saving a checkpoint (Ctrl-C again to quit now)",
-              file=sys.stderr)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            signal.signal(signal.SIGTERM, self._previous_term)
 
 
 class Session:
@@ -140,8 +110,8 @@ class Session:
             raise RunDirError(f"{run_dir}: not a run folder to resume (expected {run_dir / 'config.json'})")
         config = load_config_file(run_dir / "config.json")
         if not isinstance(config, TrainConfig):
-            raise RunDirError(f"{run_dir}: a {config.run.algo} run (rsl_rl's runner) cannot be resumed; start a new "
-                              f"one")
+            raise RunDirError(f"{run_dir}: a {config.run.algo} run, which rsl_rl's runner continues "
+                              f"(legged_cmorl.runner.ppo_lag.resume; `legged-cmorl train --resume` picks it)")
         payload = load_checkpoint(run_dir)
         if iterations is not None:
             config.run.iterations = int(iterations)
@@ -198,7 +168,7 @@ class Session:
         last_saved = trainer.iteration if self.resumed_from is not None else -1
         finished = False  # an exception mid-iteration leaves the trainer half-updated: never checkpoint that
         try:
-            with _StopFlag() as flag:
+            with StopFlag() as flag:
                 while trainer.iteration < run.iterations:
                     metrics = trainer.train_iteration()
                     if self.check_every_iteration:
