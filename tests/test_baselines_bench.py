@@ -44,14 +44,32 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
     png = (out / "learning_curves.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
-    # --reuse: the finished runs are evaluated again, not retrained (their files stay byte-identical)
-    trained = {p: p.read_bytes() for p in (out / "runs").rglob("*") if p.is_file() and "eval" not in p.parts}
+    # --reuse: the finished runs are not retrained, nor evaluated again (every file stays byte-identical) ...
+    files = {p: p.read_bytes() for p in (out / "runs").rglob("*") if p.is_file()}
+    trained = {p: b for p, b in files.items() if "eval" not in p.parts}
     assert cli_main([*args, "--reuse"]) == 0
     captured = capsys.readouterr()
     again = json.loads(captured.out)
-    assert "holds no runs" not in captured.err
-    assert [r.get("reused") for r in again["methods"]["ppo-lag"]["runs"]] == [True, True]
-    assert [r["hypervolume"] for r in again["methods"]["ppo-lag"]["runs"]] == hv
+    assert "holds no runs" not in captured.err and captured.err.count("reusing the evaluation") == 2
+    runs = again["methods"]["ppo-lag"]["runs"]
+    assert [(r.get("reused"), r.get("eval_reused")) for r in runs] == [(True, True), (True, True)]
+    same = ("hypervolume", "worst_violation", "walk_ratio", "speed_end_max_lin_error", "grid")
+    assert [{k: r[k] for k in same} for r in runs] == [{k: r[k] for k in same} for r in method["runs"]]
+    assert {p: p.read_bytes() for p in files} == files
+    # ... unless what decided the saved row changed (here: its checkpoint's digest), or the file is not one: then
+    # that run is evaluated again, to the same figures
+    row_files = [out / "runs" / f"ppo-lag-seed{s}" / "eval" / "bench_row.json" for s in (0, 1)]
+    saved = json.loads(row_files[0].read_text())
+    saved["key"]["checkpoint_sha256"] = "0" * 64
+    row_files[0].write_text(json.dumps(saved))
+    saved = json.loads(row_files[1].read_text())
+    saved["row"]["hypervolume"] = {"not": "a number"}
+    row_files[1].write_text(json.dumps(saved))
+    assert cli_main([*args, "--reuse"]) == 0
+    runs = json.loads(capsys.readouterr().out)["methods"]["ppo-lag"]["runs"]
+    assert [(r.get("reused"), r.get("eval_reused")) for r in runs] == [(True, None), (True, None)]
+    assert [r["hypervolume"] for r in runs] == hv
+    assert all(json.loads(f.read_text())["row"]["hypervolume"] == h for f, h in zip(row_files, hv))
     assert {p: p.read_bytes() for p in trained} == trained
     # a run of other settings (here: another budget) is not reused; without --force it is refused, not replaced
     other = [a if a != "200" else "400" for a in args]

@@ -11,8 +11,10 @@ Each (method, seed) trains into OUT/runs/<algo>-seed<s> with the same envs x ste
 and, from the budget, the same number of iterations), through `legged-cmorl train --algo ALGO` in a subprocess,
 so a method the trainer does not accept fails visibly (its error is in the table) instead of being skipped. Every
 run that trained is then evaluated with `legged_cmorl.evaluate` on the same preference grid, commands and horizon,
-and RUN_DIR/eval/ is written as `legged-cmorl eval` would. `--jobs N` trains and evaluates N runs at a time, each
-in subprocesses of its own; a run's numbers do not depend on what runs beside it.
+and RUN_DIR/eval/ is written as `legged-cmorl eval` would, with the run's row (`bench.saved_evaluation`), which
+`--reuse` takes back while the checkpoint, the evaluation settings and the package source are unchanged.
+`--jobs N` trains and evaluates N runs at a time, each in subprocesses of its own; a run's numbers do not depend on
+what runs beside it.
 
 Per method, mean and std (sample, over the seeds that finished) of: hypervolume, sparsity, expected utility, own
 utility, worst constraint violation over the grid (max over points and constraints of cost - threshold, per step,
@@ -37,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from legged_cmorl.bench.saved_evaluation import evaluation_key, save_evaluation, saved_evaluation
 from legged_cmorl.io import atomic_write_text
 
 BASELINE = "ppo-lag"  # the method the ratios are against: the field's default constrained baseline
@@ -110,7 +113,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace runs already in OUT/runs")
     parser.add_argument("--reuse", action="store_true",
                         help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
-                             "instead of training it again (others train as usual)")
+                             "instead of training it again (others train as usual); its saved evaluation "
+                             "(RUN/eval/bench_row.json) is taken when of the same checkpoint, settings and code")
     parser.add_argument("--jobs", type=_positive, default=1,
                         help="runs trained and evaluated at a time, each in processes of its own (default 1; wall "
                              "times then include the load of the others)")
@@ -287,6 +291,7 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
     from legged_cmorl.evaluate.evaluation import evaluate_tracking_grid, write_tracking
     from legged_cmorl.evaluate.tracking import tracking_summary
 
+    key = evaluation_key(run_dir, grid, episodes, horizon)  # of the checkpoint as it is before evaluating it
     with contextlib.redirect_stdout(sys.stderr):
         subject = _subject(run_dir)
         config = RolloutConfig(episodes=episodes, horizon_s=horizon, seed=0, gamma=subject.gamma or 0.99)
@@ -297,7 +302,7 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
         write_tracking(tracking, run_dir / "eval")
     m = report["metrics"]
     worst = worst_violation(report)
-    return {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
+    row = {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
             "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
             "worst_violation": worst,
             "walking_worst_violation": worst_violation(report, "walking_costs"),
@@ -306,7 +311,9 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
             "all_feasible": float(worst == 0.0),
             "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
             **tracking_summary(tracking),
-            "eval_wall_s": time.perf_counter() - start, "report": report}
+            "eval_wall_s": time.perf_counter() - start}
+    save_evaluation(run_dir, key, row)
+    return {**row, "report": report}
 
 
 def _evaluate_subprocess(run_dir: Path, grid: int | None, episodes: int, horizon: float) -> dict[str, Any]:
@@ -463,6 +470,10 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
         if train["status"] != "ok":
             print(f"bench learn: {algo} seed {seed} failed: {row.get('error')}", file=log, flush=True)
             return row
+        saved = saved_evaluation(run_dir, grid, episodes, horizon) if train.get("reused") else None
+        if saved is not None:
+            print(f"bench learn: reusing the evaluation in {run_dir / 'eval'}", file=log, flush=True)
+            return {**row, **saved, "eval_reused": True}
         try:
             if jobs == 1:
                 result = _evaluate(run_dir, grid, episodes, horizon)

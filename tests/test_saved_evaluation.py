@@ -1,0 +1,67 @@
+"""`bench learn --reuse` takes a saved evaluation row only while its checkpoint bytes, evaluation settings and the
+package source are those it was computed with, and only when the file holds a flat row of plain values."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from legged_cmorl.bench import saved_evaluation as saved
+from legged_cmorl.bench.saved_evaluation import evaluation_key, save_evaluation, saved_evaluation
+
+ROW = {"hypervolume": 0.5, "sparsity": float("nan"), "walk_ratio": None, "grid": 11, "all_feasible": 1.0}
+
+
+def _run(tmp_path: Path) -> Path:
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "latest.pt").write_bytes(b"checkpoint bytes")
+    save_evaluation(run, evaluation_key(run, None, 4, 10.0), ROW)
+    return run
+
+
+def test_a_saved_row_comes_back_under_the_same_key_only(tmp_path: Path, monkeypatch) -> None:
+    run = _run(tmp_path)
+    key = evaluation_key(run, None, 4, 10.0)
+    assert key["checkpoint_sha256"] == hashlib.sha256(b"checkpoint bytes").hexdigest()
+    back = saved_evaluation(run, None, 4, 10.0)
+    assert back is not None and back.keys() == ROW.keys() and back["sparsity"] != back["sparsity"]  # NaN kept
+    assert {k: v for k, v in back.items() if k != "sparsity"} == {k: v for k, v in ROW.items() if k != "sparsity"}
+    assert saved_evaluation(run, 5, 4, 10.0) is None  # another grid
+    assert saved_evaluation(run, None, 2, 10.0) is None  # other episodes
+    assert saved_evaluation(run, None, 4, 6.0) is None  # another horizon
+    monkeypatch.setattr(saved, "package_digest", lambda: "other source")
+    assert saved_evaluation(run, None, 4, 10.0) is None  # the package's code changed since
+    monkeypatch.undo()
+    (run / "checkpoints" / "latest.pt").write_bytes(b"checkpoint bytes, trained on")
+    assert saved_evaluation(run, None, 4, 10.0) is None  # the run's checkpoint changed since
+
+
+@pytest.mark.parametrize("damage", ["nested value", "format", "not json", "too large", "list"])
+def test_a_file_that_is_not_a_saved_row_is_ignored(tmp_path: Path, damage: str) -> None:
+    run = _run(tmp_path)
+    path = run / "eval" / "bench_row.json"
+    doc = json.loads(path.read_text())
+    if damage == "nested value":
+        doc["row"]["hypervolume"] = [0.5]
+        path.write_text(json.dumps(doc))
+    elif damage == "format":
+        doc["format"] = "something-else/1"
+        path.write_text(json.dumps(doc))
+    elif damage == "not json":
+        path.write_text("{")
+    elif damage == "too large":
+        path.write_text(json.dumps(doc) + " " * saved.MAX_BYTES)
+    else:
+        path.write_text(json.dumps([doc]))
+    assert saved_evaluation(run, None, 4, 10.0) is None
+
+
+def test_a_run_without_a_checkpoint_has_no_key_and_saves_nothing(tmp_path: Path) -> None:
+    assert evaluation_key(tmp_path, None, 4, 10.0) is None
+    save_evaluation(tmp_path, None, ROW)
+    assert not (tmp_path / "eval").exists()
+    assert len(saved.package_digest()) == 64 and saved.package_digest() == saved.package_digest()
