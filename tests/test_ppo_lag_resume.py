@@ -129,11 +129,18 @@ def test_what_a_ppo_lag_resume_cannot_continue_is_refused_before_anything_is_wri
     assert "--num-envs cannot be changed" in capsys.readouterr().err
     assert main(["train", "--algo", "ppo-lag", "--resume", str(run)]) == 2
     assert "--algo cannot be changed" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "--device", "cuda"]) == 2  # the run's config.json names ppo-lag
+    assert "--device cuda: --algo ppo-lag (rsl_rl's runner) trains on the CPU here" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="holds 2 iterations already"):
         resume(run, iterations=2, console=None)
     with pytest.raises(ConfigError, match="not a run folder"):
         resume(tmp_path / "nothing", console=None)
     assert _files(run) == before
+    other = tmp_path / "other"  # a folder whose config.json names no known method: the trainer's resume refuses it
+    other.mkdir()
+    (other / "config.json").write_text(json.dumps({"run": {"algo": "nonsense"}}))
+    assert main(["train", "--resume", str(other)]) == 2
+    assert "run.algo: expected one of" in capsys.readouterr().err
 
     rows = (run / "metrics.jsonl").read_text()
     (run / "metrics.jsonl").write_text(rows.splitlines()[0] + "\n")

@@ -303,15 +303,15 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
     m = report["metrics"]
     worst = worst_violation(report)
     row = {"hypervolume": m.get("hypervolume"), "sparsity": m.get("sparsity"),
-            "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
-            "worst_violation": worst,
-            "walking_worst_violation": worst_violation(report, "walking_costs"),
-            "feasible_fraction": m.get("feasible_fraction"),
-            # the worst case over the grid holds every threshold (1.0) or not (0.0); its mean is the seeds' share
-            "all_feasible": float(worst == 0.0),
-            "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
-            **tracking_summary(tracking),
-            "eval_wall_s": time.perf_counter() - start}
+           "expected_utility": m.get("expected_utility"), "own_utility": m.get("own_utility"),
+           "worst_violation": worst,
+           "walking_worst_violation": worst_violation(report, "walking_costs"),
+           "feasible_fraction": m.get("feasible_fraction"),
+           # the worst case over the grid holds every threshold (1.0) or not (0.0); its mean is the seeds' share
+           "all_feasible": float(worst == 0.0),
+           "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
+           **tracking_summary(tracking),
+           "eval_wall_s": time.perf_counter() - start}
     save_evaluation(run_dir, key, row)
     return {**row, "report": report}
 

@@ -81,20 +81,24 @@ def main(args: argparse.Namespace) -> int:
         print("error: --resume continues a run with its own config.json; --cost cannot be changed", file=sys.stderr)
         return 2
     args.overrides = cost_overrides(args.cost) + list(args.overrides)
+    # --resume: the run's own algorithm decides who continues it (one its config.json does not name, or names
+    # wrongly, goes to the trainer's resume, which says what is wrong with the folder)
+    algo = args.algo if args.resume is None or args.algo is not None else _algo_of_run(args.resume)
     try:
-        rsl_rl = args.algo is not None and get_algorithm(args.algo).trainer == "rsl_rl"
+        rsl_rl = algo is not None and get_algorithm(algo).trainer == "rsl_rl"
     except ValueError as exc:
-        print(f"error: --algo: {exc}", file=sys.stderr)
-        return 2
-    if args.resume is not None and args.algo is None:  # the run's own algorithm decides who continues it
-        rsl_rl = _trained_by_rsl_rl(args.resume)
+        if args.algo is None:
+            rsl_rl = False
+        else:
+            print(f"error: --algo: {exc}", file=sys.stderr)
+            return 2
     if rsl_rl:  # rsl_rl's own runner trains it (legged_cmorl.runner.ppo_lag)
         if args.device != "cpu":
-            print(f"error: --device {args.device}: --algo {args.algo} (rsl_rl's runner) trains on the CPU here",
+            print(f"error: --device {args.device}: --algo {algo} (rsl_rl's runner) trains on the CPU here",
                   file=sys.stderr)
             return 2
         if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-            print(f"error: --algo {args.algo}: data-parallel training is not supported for rsl_rl's runner here: "
+            print(f"error: --algo {algo}: data-parallel training is not supported for rsl_rl's runner here: "
                   f"rsl_rl 6's multi-GPU mode initialises nccl on cuda:LOCAL_RANK only (no gloo, no CPU), and the "
                   f"ppo-lag env's Lagrange multipliers would differ between ranks; run it as one process",
                   file=sys.stderr)
@@ -114,16 +118,14 @@ def main(args: argparse.Namespace) -> int:
     return finish(session, session.run(progress=not args.no_progress))
 
 
-def _trained_by_rsl_rl(run_dir: str) -> bool:
-    """Whether the run folder's config.json names an algorithm rsl_rl's runner trains (False when unreadable or
-    unknown: the trainer's resume then says what is wrong with the folder)."""
-    from legged_cmorl.algo.registry import get_algorithm
-
+def _algo_of_run(run_dir: str) -> str | None:
+    """The `run.algo` a run folder's config.json names; None when it is unreadable or names none."""
     try:
         config = json.loads((Path(run_dir) / "config.json").read_text(encoding="utf-8"))
-        return get_algorithm(config["run"]["algo"]).trainer == "rsl_rl"
+        algo = config["run"]["algo"]
     except (OSError, ValueError, KeyError, TypeError):
-        return False
+        return None
+    return algo if isinstance(algo, str) else None
 
 
 def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: Any = None,
