@@ -36,9 +36,12 @@ def test_bench_learn_with_ppo_lag_writes_table_json_and_curves(tmp_path: Path, c
         assert front["settings"]["stand_share"] == pytest.approx(0.1)  # the task's share of stand commands
         assert run["hypervolume"] == front["metrics"]["hypervolume"]
         assert run["all_feasible"] == float(all(p["feasible"] for p in front["points"]))
+        assert run["max_fall_rate"] == max(p["fall_rate"] for p in front["points"])
     assert doc["ratios_vs_baseline"]["ppo-lag"]["wall_time_s"] == pytest.approx(1.0)
     table = (out / "learn.md").read_text()
-    assert "| ppo-lag | ok (2/2) |" in table and "HV" in table
+    assert "| ppo-lag | ok (2/2) |" in table and "HV" in table and "falls, sampled commands" in table
+    header, rule, row = table.splitlines()[2:5]
+    assert header.count("|") == rule.count("|") == row.count("|")  # one cell per column
     count = sum(r["all_feasible"] for r in method["runs"])
     assert f"| {count:.0f}/2 |" in table  # seeds whose every grid point keeps every constraint
     png = (out / "learning_curves.png").read_bytes()

@@ -47,7 +47,7 @@ BASELINE = "ppo-lag"  # the method the ratios are against: the field's default c
 TRACKING = ("speed_end_max_lin_error", "speed_end_max_yaw_error", "walk_ratio", "energy_end_ratio", "cot_ratio",
             "max_fell")
 METRICS = ("hypervolume", "sparsity", "expected_utility", "own_utility", "worst_violation", "walking_worst_violation",
-           "feasible_fraction", "all_feasible", "fall_rate", "wall_time_s") + TRACKING
+           "feasible_fraction", "all_feasible", "fall_rate", "max_fall_rate", "wall_time_s") + TRACKING
 
 
 def all_algos() -> tuple[str, ...]:
@@ -310,6 +310,8 @@ def _evaluate(run_dir: Path, grid: int | None, episodes: int, horizon: float) ->
            # the worst case over the grid holds every threshold (1.0) or not (0.0); its mean is the seeds' share
            "all_feasible": float(worst == 0.0),
            "fall_rate": m.get("fall_rate"), "front_size": m.get("front_size"), "grid": report["settings"]["grid"],
+           # the tracking grid's fixed commands (6 s) can keep every robot up where these sampled ones (10 s) do not
+           "max_fall_rate": max((p["fall_rate"] for p in report["points"]), default=None),
            **tracking_summary(tracking),
            "eval_wall_s": time.perf_counter() - start}
     save_evaluation(run_dir, key, row)
@@ -383,8 +385,9 @@ def markdown_table(doc: dict[str, Any]) -> str:
              f"seeds {doc['seeds']}", "",
              "| method | status | HV ↑ | SP ↓ | EU ↑ | worst violation ↓ | walking only ↓ | feasible | "
              "seeds feasible everywhere | speed end error m/s ↓ | speed end yaw error ↓ | walk ratio ↑ | "
-             "energy end ratio ↑ | CoT energy / speed end ↓ | tracking falls ↓ | train wall time (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "energy end ratio ↑ | CoT energy / speed end ↓ | tracking falls ↓ | falls, sampled commands ↓ | "
+             "train wall time (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in doc["methods"].items():
         mean, std = m["mean"], m["std"]
         status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
@@ -397,7 +400,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
                      f"{_cell(mean['walking_worst_violation'], std['walking_worst_violation'])} | "
                      f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
                      f"{_seed_count(m)} | "
-                     + "".join(f"{_cell(mean[key], std[key], 2)} | " for key in TRACKING)
+                     + "".join(f"{_cell(mean[key], std[key], 2)} | " for key in (*TRACKING, "max_fall_rate"))
                      + f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
     e = doc["eval"]
     lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} walking episodes per preference and a stand episode "
@@ -407,7 +410,8 @@ def markdown_table(doc: dict[str, Any]) -> str:
               f"(`legged-cmorl eval`'s tracking.json: the task's command grid, no randomisation): the speed end's "
               f"worst per-axis error; the least achieved / commanded speed on forward commands >= 0.5 m/s over "
               f"every preference (walk ratio) and at the energy end alone; the energy end's cost of transport over "
-              f"the speed end's on those commands; the largest share of robots falling at any preference."]
+              f"the speed end's on those commands; the largest share of robots falling at any preference. Falls, "
+              f"sampled commands: the same share on the evaluation's own sampled commands and horizon."]
     moved = {algo: items for algo, items in doc.get("settings", {}).items() if items}
     own = doc.get("task_defaults") or {}
     settings = "Settings: every method at its defaults"
