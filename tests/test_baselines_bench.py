@@ -203,3 +203,27 @@ def test_a_refused_run_folder_fails_that_run_alone(tmp_path: Path, capsys) -> No
     runs = json.loads(capsys.readouterr().out)["methods"]["ls"]["runs"]
     assert runs[0]["status"] == "failed" and "already holds a run" in runs[0]["error"]
     assert runs[1]["status"] == "ok" and runs[1]["hypervolume"] is not None
+
+
+@pytest.mark.parametrize("algo", ["ls", "ppo-lag"])
+def test_reuse_continues_an_unfinished_run_exactly(tmp_path: Path, capsys, algo: str) -> None:
+    """A run of the benchmark's settings that stopped short of its iterations (here: stopped at 2 of 4, as
+    `train --resume --iterations 4` of a 2-iteration run would leave it) is continued with `train --resume`, and
+    ends as the run trained in one go."""
+    common = ["bench", "learn", "--budget", "128", "--seeds", "1", "--algos", algo, "--num-envs", "8",
+              "--steps-per-env", "4", "--grid", "2", "--episodes", "1", "--horizon", "0.2", "--json"]
+    assert cli_main([*common, "--out", str(tmp_path / "whole")]) == 0
+    whole = json.loads(capsys.readouterr().out)["methods"][algo]["runs"][0]
+    run_dir = tmp_path / "part" / "runs" / f"{algo}-seed0"
+    assert _train_subprocess(algo, "quadruped", 2, 8, 4, 0, run_dir, False)["status"] == "ok"
+    config = json.loads((run_dir / "config.json").read_text())
+    config["run"]["iterations"] = 4  # the run's target, reached only in part
+    (run_dir / "config.json").write_text(json.dumps(config, indent=2))
+    assert cli_main([*common, "--out", str(tmp_path / "part"), "--reuse"]) == 0
+    captured = capsys.readouterr()
+    part = json.loads(captured.out)["methods"][algo]["runs"][0]
+    assert f"continuing the unfinished run in {run_dir} to 4 iterations" in captured.err
+    assert part["status"] == "ok" and part.get("resumed") is True and "reused" not in part
+    assert _numbers(run_dir) == _numbers(Path(whole["run_dir"])) and len(_numbers(run_dir)) == 4
+    for key in ("hypervolume", "expected_utility", "worst_violation", "speed_end_max_lin_error", "max_fall_rate"):
+        assert part[key] == whole[key], key

@@ -113,7 +113,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace runs already in OUT/runs")
     parser.add_argument("--reuse", action="store_true",
                         help="evaluate a finished run already in OUT/runs/<algo>-seed<s> with exactly these settings "
-                             "instead of training it again (others train as usual); its saved evaluation "
+                             "instead of training it again (others train as usual; one stopped short of its "
+                             "iterations is continued with train --resume); its saved evaluation "
                              "(RUN/eval/bench_row.json) is taken when of the same checkpoint, settings and code")
     parser.add_argument("--jobs", type=_positive, default=1,
                         help="runs trained and evaluated at a time, each in processes of its own (default 1; wall "
@@ -204,6 +205,17 @@ def _train_subprocess(algo: str, task: str, iterations: int, num_envs: int, step
         argv += ["--set", item]
     if force:
         argv.append("--force")
+    return _train_cli(argv, run_dir)
+
+
+def _resume_subprocess(run_dir: Path, iterations: int) -> dict[str, Any]:
+    """Continue an unfinished run with `legged-cmorl train --resume RUN_DIR --iterations N` in a subprocess (exact:
+    it ends as if it had never stopped); the training row, as `_train_subprocess`'s."""
+    row = _train_cli(["train", "--resume", str(run_dir), "--iterations", str(iterations), "--no-progress"], run_dir)
+    return {**row, "resumed": True} if row["status"] == "ok" else row
+
+
+def _train_cli(argv: list[str], run_dir: Path) -> dict[str, Any]:
     code = "import sys; from legged_cmorl.cli import main; sys.exit(main(sys.argv[1:]))"
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
@@ -242,11 +254,25 @@ def run_all(runs: list[tuple[str, int, Path]], jobs: int,
 
 def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
                  run_dir: Path, settings: tuple[str, ...] = ()) -> dict[str, Any] | None:
-    """The training row of a run already in `run_dir` that is exactly the one this benchmark would train (same
-    method, task, seed, envs, steps and iterations, every other setting at today's default moved by `settings`
-    and by nothing else, all of it finished), or None when there is no such run.
+    """The training row of a finished run already in `run_dir` that is exactly the one this benchmark would train
+    (`existing_run`), or None when there is no such run.
     `--reuse` evaluates it instead of training it again, so an interrupted benchmark, or runs trained beforehand
     with `legged-cmorl train`, cost no second training."""
+    if existing_run(algo, task, iterations, num_envs, steps, seed, run_dir, settings) != "finished":
+        return None
+    return _reused_row(run_dir)
+
+
+def _reused_row(run_dir: Path) -> dict[str, Any]:
+    return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": training_wall_time(run_dir)}
+
+
+def existing_run(algo: str, task: str, iterations: int, num_envs: int, steps: int, seed: int,
+                 run_dir: Path, settings: tuple[str, ...] = ()) -> str | None:
+    """"finished" or "unfinished" (a checkpoint short of the last iteration: a run that was stopped) for a run in
+    `run_dir` that is exactly the one this benchmark would train (same method, task, seed, envs, steps and
+    iterations, every other setting at today's default moved by `settings` and by nothing else); None when there is
+    no such run."""
     try:
         config = json.loads((run_dir / "config.json").read_text())
         rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
@@ -262,9 +288,9 @@ def reusable_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     changed = {item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")}
     if changed != expected_changes(algo, list(settings), task):
         return None  # trained with settings other than the ones this benchmark trains with
-    if len(rows) != iterations or rows[-1].get("iteration") != iterations:
-        return None
-    return {"status": "ok", "reused": True, "process_wall_s": 0.0, "wall_time_s": training_wall_time(run_dir)}
+    if len(rows) == iterations and rows[-1].get("iteration") == iterations:
+        return "finished"
+    return "unfinished" if (run_dir / "checkpoints" / "latest.pt").is_file() else None
 
 
 # ------------------------------------------------------------------------------------------------------ evaluation
@@ -452,20 +478,27 @@ def run_benchmark(task: str, budget: int | None, seeds: int, algos: list[str], n
     curves: dict[str, list[dict[str, np.ndarray]]] = {}
     total_start = time.perf_counter()
     trained: dict[tuple[str, int], dict[str, Any]] = {}  # the runs --reuse takes as they are
+    unfinished: set[tuple[str, int]] = set()  # the runs --reuse continues (`train --resume`)
     runs: list[tuple[str, int, Path]] = []
     for algo in algos:
         for seed in range(seeds):
             run_dir = out / "runs" / f"{algo}-seed{seed}"
             runs.append((algo, seed, run_dir))
-            row = (reusable_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, tuple(settings[algo]))
-                   if reuse else None)
-            if row is not None:
+            found = (existing_run(algo, task, iterations, num_envs, steps_per_env, seed, run_dir,
+                                  tuple(settings[algo])) if reuse else None)
+            if found == "finished":
                 print(f"bench learn: reusing the finished run in {run_dir}", file=log, flush=True)
-                trained[algo, seed] = row
+                trained[algo, seed] = _reused_row(run_dir)
+            elif found == "unfinished":
+                unfinished.add((algo, seed))
 
     def train_and_evaluate(algo: str, seed: int, run_dir: Path) -> dict[str, Any]:
         train = trained.get((algo, seed))
-        if train is None:
+        if train is None and (algo, seed) in unfinished:
+            print(f"bench learn: continuing the unfinished run in {run_dir} to {iterations} iterations", file=log,
+                  flush=True)
+            train = _resume_subprocess(run_dir, iterations)
+        elif train is None:
             print(f"bench learn: training {algo} seed {seed} ({iterations} iterations) in {run_dir}", file=log,
                   flush=True)
             train = _train_subprocess(algo, task, iterations, num_envs, steps_per_env, seed, run_dir, force,
