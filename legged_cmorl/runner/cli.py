@@ -118,6 +118,18 @@ def main(args: argparse.Namespace) -> int:
     return finish(session, session.run(progress=not args.no_progress))
 
 
+def check_resume_flags(args: argparse.Namespace) -> None:
+    """ConfigError naming the flags `--resume` cannot take: the run's own config.json fixes them (every algorithm's
+    resume calls this)."""
+    fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
+             "--run-dir": args.run_dir}
+    given = [name for name, value in fixed.items() if value is not None]
+    given += ["--set"] * bool(args.overrides) + ["--force"] * bool(args.force)
+    if given:
+        raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
+                          f"changed (only --iterations may raise the total)")
+
+
 def _algo_of_run(run_dir: str) -> str | None:
     """The `run.algo` a run folder's config.json names; None when it is unreadable or names none."""
     try:
@@ -139,14 +151,7 @@ def prepare_session(args: argparse.Namespace, reducer: Any = None, env_factory: 
     factory = env_factory or make_task_env
     main = reducer is None or reducer.rank == 0
     if args.resume is not None:
-        fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
-                 "--run-dir": args.run_dir}
-        given = [name for name, value in fixed.items() if value is not None]
-        if args.overrides or args.force:
-            given += ["--set"] * bool(args.overrides) + ["--force"] * bool(args.force)
-        if given:
-            raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot be "
-                              f"changed (only --iterations may raise the total)")
+        check_resume_flags(args)
         session = Session.resume(args.resume, iterations=args.iterations, env_factory=factory, reducer=reducer,
                                  device=device)
         note = "" if session.exact_resume else " (the env has no state_dict: fresh episodes, not bit-exact)"

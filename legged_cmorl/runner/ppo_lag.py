@@ -353,12 +353,9 @@ def main_from_train_args(args: Any) -> int:
     console = None if getattr(args, "no_progress", False) else sys.stderr
     try:
         if getattr(args, "resume", None) is not None:
-            fixed = {"--task": args.task, "--algo": args.algo, "--num-envs": args.num_envs, "--seed": args.seed,
-                     "--run-dir": args.run_dir, "--set": args.overrides or None, "--force": args.force or None}
-            given = [name for name, value in fixed.items() if value is not None]
-            if given:
-                raise ConfigError(f"--resume continues a run with its own config.json; {', '.join(given)} cannot "
-                                  f"be changed (only --iterations may raise the total)")
+            from legged_cmorl.runner.cli import check_resume_flags
+
+            check_resume_flags(args)
             summary = resume(args.resume, iterations=args.iterations, console=console, messages=sys.stderr)
         else:
             summary = train_ppo_lag(
