@@ -49,6 +49,10 @@ class TaskConfig:
     # Share of the robot's gait.swing_pose added to the joint targets along each foot's swing phase (terms.swing_lift):
     # the clock's steps as a feed-forward motion the policy corrects. 0: off (targets are default + scale * action).
     swing_reference: float = 0.0
+    # s > 0: one action beyond the joints' sets the gait clock's rate, (1 + s * clip(a, -1, 1)) / gait.period_s, so
+    # the policy chooses its cadence within +-s of the robot's; the clock becomes part of the state. 0: off (the
+    # clock runs at the robot's period from the episode's start).
+    cadence_span: float = 0.0
 
     # Domain randomisation; `randomize=False` turns every item below off (exact, noise-free episodes).
     randomize: bool = True
@@ -74,6 +78,11 @@ class TaskConfig:
 
 
 _FIELD_TYPES = typing.get_type_hints(TaskConfig)
+
+
+def field_defaults() -> dict[str, Any]:
+    """Each field's default as `to_dict()` writes it (the robot has none)."""
+    return {f.name: _jsonable(f.default) for f in fields(TaskConfig) if f.default is not dataclasses.MISSING}
 
 
 def _jsonable(value: Any) -> Any:
@@ -119,6 +128,8 @@ def _coerce(key: str, value: Any) -> Any:
                 raise ValueError(f"objectives: unknown objective {name!r}; known: {sorted(OBJECTIVES)}")
         if len(set(value)) != len(value):
             raise ValueError(f"objectives: expected distinct names, got {list(value)}")
+    if key == "cadence_span" and not 0.0 <= value < 1.0:
+        raise ValueError(f"cadence_span: expected a share in [0, 1) (0: off), got {value!r}")
     if key == "num_threads" and value < 0:
         raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
     if isinstance(value, float):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from legged_cmorl.envs import terms
-from legged_cmorl.envs.config import TaskConfig
+from legged_cmorl.envs.config import TaskConfig, field_defaults
 from legged_cmorl.envs.mirror import Mirror, mirror_maps
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
 from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
@@ -30,8 +30,10 @@ from legged_cmorl.robots.spec import RobotSpec
 STATE_FORMAT = 1
 _STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_reset", "episode_step", "commands",
                "last_action", "physics"}
+_CADENCE_KEYS = {"gait_phase"}  # with `cadence_span` > 0 the clock is state of its own
 _NO_EFFECT = ("num_threads",)  # config fields a restored env may change: they do not alter any result
-PHYSICS_BACKENDS = ("mujoco", "warp")  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
+PHYSICS_BACKENDS = ("mujoco", "warp")
+_DEFAULTS = field_defaults()  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
 
 
 def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -86,8 +88,11 @@ class LocomotionEnv:
         self._jnt_range = np.array([j.range for j in joints], dtype=np.float64)
         self._jnt_limited = np.array([bool(m.jnt_limited[j.id]) for j in joints])
         self.default_pose = np.asarray(robot.default_pose, dtype=np.float64)
-        self.action_dim = len(robot.joint_names)
-        self.obs_layout: tuple[ObsTerm, ...] = make_layout(self.action_dim)
+        self.num_joints = len(robot.joint_names)
+        # With `cadence_span` > 0 the last action sets the gait clock's rate (`_advance_clock`).
+        self._cadence_span = float(config.cadence_span)
+        self.action_dim = self.num_joints + (1 if self._cadence_span > 0 else 0)
+        self.obs_layout: tuple[ObsTerm, ...] = make_layout(self.num_joints, self.action_dim)
         self._obs = ObservationBuilder(self.obs_layout, self._qadr, self._vadr, self.default_pose)
         self.obs_dim = self._obs.dim
 
@@ -128,6 +133,7 @@ class LocomotionEnv:
 
         B = self.num_envs
         self.episode_step = np.zeros(B, dtype=np.int64)
+        self._phase = np.zeros(B)  # the gait clock when the policy sets its rate; unused otherwise
         self._commands = np.zeros((B, 3))
         self._last_action = np.zeros((B, self.action_dim))
         self._all = np.arange(B)
@@ -181,11 +187,21 @@ class LocomotionEnv:
     def mirror(self) -> Mirror | None:
         """The left/right reflection of observation and action (None for a robot that is not its own mirror image),
         derived from the model on first use: only mirror-augmented training asks for it."""
-        return mirror_maps(self.model, self.robot, self.obs_layout, self._qpos0)
+        return mirror_maps(self.model, self.robot, self.obs_layout, self._qpos0,
+                           extra_actions=self.action_dim - self.num_joints)
 
     @property
     def gait_phase(self) -> np.ndarray:
+        if self._cadence_span > 0:
+            return self._phase.copy()
         return terms.gait_phase(self.episode_step * self.control_dt, self.robot.gait.period_s)
+
+    def _advance_clock(self, actions: np.ndarray) -> None:
+        """With `cadence_span` s > 0: one control step of the clock at the rate the last action sets,
+        (1 + s * clip(a, -1, 1)) / period."""
+        if self._cadence_span > 0:
+            rate = 1.0 + self._cadence_span * np.clip(actions[:, self.num_joints], -1.0, 1.0)
+            self._phase = np.mod(self._phase + rate * self.control_dt / self.robot.gait.period_s, 1.0)
 
     @property
     def standing(self) -> np.ndarray:
@@ -202,7 +218,7 @@ class LocomotionEnv:
     def joint_targets(self, actions: np.ndarray) -> np.ndarray:
         """Position targets [B, nu] for clipped float64 actions [B, nu] at the current clock: default pose +
         action_scale * action, plus the swing reference where the task turns it on."""
-        targets = self.default_pose + self.robot.action_scale * actions
+        targets = self.default_pose + self.robot.action_scale * actions[:, :self.num_joints]
         if self.config.swing_reference:
             lift = terms.swing_lift(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
             targets = targets + self.config.swing_reference * (lift @ self._swing_pose)
@@ -284,6 +300,7 @@ class LocomotionEnv:
         ctrl = np.tile(self.default_pose, (n, 1))
         self.physics.reset(ids.astype(np.int32), qpos, qvel, ctrl)
         self.episode_step[ids] = 0
+        self._phase[ids] = 0.0
         self._last_action[ids] = 0.0
         if new_commands:
             self._sample_commands(ids)
@@ -323,6 +340,7 @@ class LocomotionEnv:
             self._push()
         res = phys.step()
         self.episode_step += 1
+        self._advance_clock(a)
 
         qpos, qvel = phys.qpos, phys.qvel
         ctx = terms.StepContext(
@@ -398,6 +416,7 @@ class LocomotionEnv:
             "commands": self._commands.copy(),
             "last_action": self._last_action.copy(),
             "physics": self.physics.state_dict(),
+            **({"gait_phase": self._phase.copy()} if self._cadence_span > 0 else {}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -406,7 +425,7 @@ class LocomotionEnv:
         Every field is checked before anything changes, so a refused state leaves this env as it was (the one
         check after the change is the physics' bit-for-bit check of the re-derived model constants).
         """
-        check_keys(state, _STATE_KEYS, "env_state")
+        check_keys(state, _STATE_KEYS | (_CADENCE_KEYS if self._cadence_span > 0 else set()), "env_state")
         if state["format"] != STATE_FORMAT:
             raise ValueError(f"env_state.format: expected {STATE_FORMAT}, got {state['format']!r}")
         if state["task"] != self.task:
@@ -418,7 +437,8 @@ class LocomotionEnv:
         if not isinstance(theirs, dict):
             raise ValueError(f"env_state.config: expected the task config as a dict, got {type(theirs).__name__}")
         for key in sorted(set(mine) | set(theirs)):
-            if key not in _NO_EFFECT and mine.get(key) != theirs.get(key):
+            # a field the saved config lacks was added since, and the saved env ran at its default
+            if key not in _NO_EFFECT and mine.get(key) != theirs.get(key, _DEFAULTS.get(key)):
                 raise ValueError(f"env_state.config.{key}: expected {mine.get(key)!r} (this env), "
                                  f"got {theirs.get(key)!r}")
         streams = self.streams.restored(state["rng"], "env_state.rng")
@@ -434,6 +454,11 @@ class LocomotionEnv:
         last_action = check_array(state["last_action"], "env_state.last_action", (B, self.action_dim), np.floating)
         if not (np.all(np.isfinite(commands)) and np.all(np.isfinite(last_action))):
             raise ValueError("env_state.commands / last_action: expected finite values")
+        phase = None
+        if self._cadence_span > 0:
+            phase = check_array(state["gait_phase"], "env_state.gait_phase", (B,), np.floating)
+            if not np.all((phase >= 0.0) & (phase < 1.0)):
+                raise ValueError("env_state.gait_phase: expected phases in [0, 1)")
 
         self.physics.load_state_dict(state["physics"], "env_state.physics")
         self.streams = streams
@@ -442,6 +467,8 @@ class LocomotionEnv:
         self.episode_step[:] = steps  # in place: wrappers may hold these arrays
         self._commands[:] = commands
         self._last_action = last_action.astype(np.float64)  # step() rebinds it too
+        if phase is not None:
+            self._phase = phase.astype(np.float64)
 
     def close(self) -> None:
         self.physics = None  # releases the batch's thread pool

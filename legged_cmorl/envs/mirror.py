@@ -145,21 +145,28 @@ def _gait_clock_sign(model: mujoco.MjModel, robot: RobotSpec, data: mujoco.MjDat
 
 
 def mirror_maps(model: mujoco.MjModel, robot: RobotSpec, layout: tuple[ObsTerm, ...],
-                qpos: np.ndarray) -> Mirror | None:
-    """The observation and action reflections of a robot in its default pose `qpos`, or None where it has none."""
+                qpos: np.ndarray, extra_actions: int = 0) -> Mirror | None:
+    """The observation and action reflections of a robot in its default pose `qpos`, or None where it has none.
+
+    `extra_actions` actions follow the joints' and are their own reflection (the gait clock's rate: the mirrored
+    robot walks at the same cadence)."""
     data = _posed(model, qpos)
     joints = _joint_mirror(model, robot, data)
     clock = _gait_clock_sign(model, robot, data)
     if joints is None or clock is None:
         return None
-    fixed = {**_VECTOR_TERMS, "gait_phase": ((0, 1), (clock, clock))}
+    n = len(joints.index)
+    actions = SignedPermutation(joints.index + tuple(range(n, n + extra_actions)),
+                                joints.sign + (1.0,) * extra_actions)
+    fixed = {**_VECTOR_TERMS, "gait_phase": ((0, 1), (clock, clock)),
+             "last_action": (actions.index, actions.sign)}
     per_joint = (joints.index, joints.sign)
     index: list[int] = []
     sign: list[float] = []
     for term in layout:
         if term.name in fixed:
             part = fixed[term.name]
-        elif term.name in ("joint_pos", "joint_vel", "last_action"):
+        elif term.name in ("joint_pos", "joint_vel"):
             part = per_joint
         else:
             return None  # a term whose reflection is not known
@@ -167,4 +174,4 @@ def mirror_maps(model: mujoco.MjModel, robot: RobotSpec, layout: tuple[ObsTerm, 
             return None
         index.extend(term.start + i for i in part[0])
         sign.extend(part[1])
-    return Mirror(SignedPermutation(tuple(index), tuple(sign)), joints)
+    return Mirror(SignedPermutation(tuple(index), tuple(sign)), actions)

@@ -33,15 +33,17 @@ _TERMS: tuple[tuple[str, str, float | tuple[float, ...]], ...] = (
     ("command", "3", (2.0, 2.0, 0.25)),  # vx, vy (m/s), yaw rate (rad/s)
     ("joint_pos", "J", 1.0),  # rad, q - default_pose
     ("joint_vel", "J", 0.05),  # rad/s
-    ("last_action", "J", 1.0),  # the previous (clipped) action
+    ("last_action", "A", 1.0),  # the previous (clipped) action
     ("gait_phase", "2", 1.0),  # sin(2 pi phase), cos(2 pi phase)
 )
 
 
-def make_layout(num_joints: int) -> tuple[ObsTerm, ...]:
+def make_layout(num_joints: int, num_actions: int | None = None) -> tuple[ObsTerm, ...]:
+    """The observation's terms for a robot of `num_joints` and a policy of `num_actions` (default: one per joint)."""
+    sizes = {"J": num_joints, "A": num_joints if num_actions is None else num_actions}
     layout, start = [], 0
     for name, size_code, scale in _TERMS:
-        size = num_joints if size_code == "J" else int(size_code)
+        size = sizes[size_code] if size_code in sizes else int(size_code)
         scales = tuple(float(s) for s in scale) if isinstance(scale, tuple) else (float(scale),) * size
         layout.append(ObsTerm(name, start, start + size, scales))
         start += size

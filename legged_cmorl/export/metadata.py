@@ -175,6 +175,9 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
     if "action_clip" not in overrides:
         raise PolicyJsonError(f"env.overrides: expected the resolved task config with 'action_clip', got keys "
                               f"{sorted(overrides)}")
+    if overrides.get("cadence_span"):
+        raise PolicyJsonError(f"cadence_span: this policy sets its gait clock's rate ({overrides['cadence_span']}), "
+                              "which the exported graph and policy.json do not describe; expected 0")
 
     lin_vel_x, lin_vel_y, yaw_rate = (_floats(r) for r in env.command_ranges)  # an override, else the task's
 
