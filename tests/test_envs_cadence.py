@@ -129,3 +129,13 @@ def test_export_refuses_a_policy_that_sets_its_cadence() -> None:
     env = _env(1)
     with pytest.raises(PolicyJsonError, match="cadence_span"):
         build_policy_json({"action_dim": env.action_dim}, env)
+
+
+def test_the_task_as_trained_randomised_and_resampled_steps_with_it() -> None:
+    env = make("quadruped", num_envs=4, seed=2, cadence_span=SPAN)
+    env.reset()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        obs, objectives, costs, *_ = env.step(rng.uniform(-1, 1, (4, env.action_dim)))
+    assert obs.shape == (4, env.obs_dim) and np.isfinite(objectives).all() and np.isfinite(costs).all()
+    assert len(set(np.round(env.gait_phase, 9))) == 4  # each env at the clock its own actions set

@@ -289,7 +289,7 @@ class LocomotionEnv:
         qpos = np.tile(self._qpos0, (n, 1))
         qvel = np.zeros((n, self.model.nv))
         if cfg.randomize:
-            noise = rng.uniform(ids, -cfg.init_joint_noise, cfg.init_joint_noise, (self.action_dim,))
+            noise = rng.uniform(ids, -cfg.init_joint_noise, cfg.init_joint_noise, (self.num_joints,))
             joints = self.default_pose + noise
             lo, hi = self._jnt_range[:, 0], self._jnt_range[:, 1]
             qpos[:, self._qadr] = np.where(self._jnt_limited, np.clip(joints, lo, hi), joints)
