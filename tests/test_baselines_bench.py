@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legged_cmorl.bench.learn import _train_subprocess, markdown_table, method_settings, summarise, worst_violation
+from legged_cmorl.bench.learn import (
+    _train_subprocess,
+    existing_run,
+    markdown_table,
+    method_settings,
+    summarise,
+    worst_violation,
+)
 from legged_cmorl.cli import main as cli_main
 
 
@@ -227,3 +234,21 @@ def test_reuse_continues_an_unfinished_run_exactly(tmp_path: Path, capsys, algo:
     assert _numbers(run_dir) == _numbers(Path(whole["run_dir"])) and len(_numbers(run_dir)) == 4
     for key in ("hypervolume", "expected_utility", "worst_violation", "speed_end_max_lin_error", "max_fall_rate"):
         assert part[key] == whole[key], key
+
+
+def test_a_run_whose_log_outran_its_checkpoint_is_unfinished(tmp_path: Path) -> None:
+    """A process that died after logging its last iteration but before saving it left every row beside an earlier
+    checkpoint: the checkpoint decides, so the run is continued (its resume cuts the log back), not reused."""
+    run_dir = tmp_path / "runs" / "ls-seed0"
+    assert _train_subprocess("ls", "quadruped", 2, 8, 4, 0, run_dir, False)["status"] == "ok"
+    assert existing_run("ls", "quadruped", 2, 8, 4, 0, run_dir) == "finished"
+    config = json.loads((run_dir / "config.json").read_text())
+    config["run"]["iterations"] = 4
+    (run_dir / "config.json").write_text(json.dumps(config, indent=2))
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    later = [{**rows[-1], "iteration": i} for i in (3, 4)]  # what the lost iterations logged
+    (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows + later))
+    assert existing_run("ls", "quadruped", 4, 8, 4, 0, run_dir) == "unfinished"
+    assert existing_run("ls", "quadruped", 1, 8, 4, 0, run_dir) is None  # the checkpoint is past the budget
+    (run_dir / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
+    assert existing_run("ls", "quadruped", 4, 8, 4, 0, run_dir) is None

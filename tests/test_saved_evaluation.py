@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -33,7 +34,7 @@ def test_a_saved_row_comes_back_under_the_same_key_only(tmp_path: Path, monkeypa
     assert saved_evaluation(run, 5, 4, 10.0) is None  # another grid
     assert saved_evaluation(run, None, 2, 10.0) is None  # other episodes
     assert saved_evaluation(run, None, 4, 6.0) is None  # another horizon
-    monkeypatch.setattr(saved, "package_digest", lambda: "other source")
+    monkeypatch.setattr(saved, "source_digest", lambda: "other source")
     assert saved_evaluation(run, None, 4, 10.0) is None  # the package's code changed since
     monkeypatch.undo()
     (run / "checkpoints" / "latest.pt").write_bytes(b"checkpoint bytes, trained on")
@@ -64,4 +65,22 @@ def test_a_run_without_a_checkpoint_has_no_key_and_saves_nothing(tmp_path: Path)
     assert evaluation_key(tmp_path, None, 4, 10.0) is None
     save_evaluation(tmp_path, None, ROW)
     assert not (tmp_path / "eval").exists()
-    assert len(saved.package_digest()) == 64 and saved.package_digest() == saved.package_digest()
+    assert len(saved.source_digest()) == 64 and saved.source_digest() == saved.source_digest()
+
+
+def test_the_source_digest_covers_the_robot_models(tmp_path: Path, monkeypatch) -> None:
+    """A robot's MJCF or robot.toml decides its evaluation as much as the code does: a copy of the robots' folder
+    digests alike, one with a changed robot.toml does not."""
+    from legged_cmorl.robots.loader import robots_dir
+
+    same, changed = tmp_path / "same", tmp_path / "changed"
+    shutil.copytree(robots_dir(), same)
+    shutil.copytree(robots_dir(), changed)
+    spec = changed / "quadruped" / "robot.toml"
+    spec.write_text(spec.read_text().replace("kp = 40.0", "kp = 41.0"))
+    digests = {}
+    for name, folder in (("same", same), ("changed", changed)):
+        monkeypatch.setenv("LEGGED_CMORL_ROBOTS", str(folder))
+        digests[name] = saved.source_digest()
+    monkeypatch.delenv("LEGGED_CMORL_ROBOTS")
+    assert digests["same"] == saved.source_digest() != digests["changed"]

@@ -288,9 +288,27 @@ def existing_run(algo: str, task: str, iterations: int, num_envs: int, steps: in
     changed = {item for item in changed_settings(config) if not item.startswith("run.steps_per_env=")}
     if changed != expected_changes(algo, list(settings), task):
         return None  # trained with settings other than the ones this benchmark trains with
-    if len(rows) == iterations and rows[-1].get("iteration") == iterations:
-        return "finished"
-    return "unfinished" if (run_dir / "checkpoints" / "latest.pt").is_file() else None
+    # The checkpoint, not the log, says how far a run got: a process that died after logging its last row but
+    # before saving its last checkpoint left a log of every iteration beside an earlier checkpoint.
+    done = _checkpoint_iteration(run_dir / "checkpoints" / "latest.pt")
+    if done is None or done > iterations:
+        return None
+    if done < iterations:
+        return "unfinished"
+    return "finished" if len(rows) == iterations and rows[-1].get("iteration") == iterations else None
+
+
+def _checkpoint_iteration(path: Path) -> int | None:
+    """The iterations a run's checkpoint holds; None for a missing or unreadable one."""
+    from legged_cmorl.checkpoint import CheckpointError, load_checkpoint
+
+    if not path.is_file():
+        return None
+    try:
+        iteration = load_checkpoint(path)["iteration"]
+    except (CheckpointError, OSError, KeyError):
+        return None
+    return iteration if isinstance(iteration, int) and not isinstance(iteration, bool) else None
 
 
 # ------------------------------------------------------------------------------------------------------ evaluation

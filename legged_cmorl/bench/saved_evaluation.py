@@ -3,10 +3,11 @@ the same policy again.
 
 A saved row stands for its run only while everything that decided it is unchanged, so it is stored with a key:
 the SHA-256 of the checkpoint evaluated (checkpoints/latest.pt), the evaluation settings (grid, episodes, horizon)
-and a digest of this package's source (every .py file of `legged_cmorl`). A benchmark spread over several sittings
-(or one whose process died) then evaluates only the runs it has not evaluated with today's code; any other
-difference evaluates again. The file is untrusted input like any other: a row is taken only when it is a JSON
-object of plain numbers, booleans, strings and nulls under the expected format and key.
+and a digest of the source (every .py file of `legged_cmorl` and every file of the robots' folder). A benchmark
+spread over several sittings (or one whose process died) then evaluates only the runs it has not evaluated with
+today's code and robots; any other difference evaluates again. The file is untrusted input like any other: a row
+is taken only when it is a JSON object of plain numbers, booleans, strings and nulls under the expected format and
+key.
 """
 
 from __future__ import annotations
@@ -24,16 +25,23 @@ FILE = "bench_row.json"
 MAX_BYTES = 1 << 20  # a row is a few hundred bytes; anything far larger is not one
 
 
-@functools.cache
-def package_digest() -> str:
-    """SHA-256 over the relative path and bytes of every .py file of the installed `legged_cmorl` package."""
+def source_digest() -> str:
+    """SHA-256 over the relative path and bytes of every .py file of the installed `legged_cmorl` package and of
+    every file of the robots' folder (`robots_dir()`: a robot's MJCF or robot.toml decides its evaluation too)."""
     import legged_cmorl
+    from legged_cmorl.robots.loader import robots_dir
 
-    root = Path(legged_cmorl.__file__).resolve().parent
+    return _tree_digest((Path(legged_cmorl.__file__).resolve().parent, "*.py"), (robots_dir(), "*"))
+
+
+@functools.cache
+def _tree_digest(*trees: tuple[Path, str]) -> str:
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(path.read_bytes() + b"\0")
+    for number, (root, pattern) in enumerate(trees):
+        digest.update(f"tree {number}".encode() + b"\0")
+        for path in sorted(p for p in root.rglob(pattern) if p.is_file() and "__pycache__" not in p.parts):
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+            digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()
 
 
@@ -54,7 +62,7 @@ def evaluation_key(run_dir: Path, grid: int | None, episodes: int, horizon: floa
     if checkpoint is None:
         return None
     return {"checkpoint_sha256": checkpoint, "grid": grid, "episodes": int(episodes), "horizon_s": float(horizon),
-            "code": package_digest()}
+            "code": source_digest()}
 
 
 def save_evaluation(run_dir: Path, key: dict[str, Any] | None, row: dict[str, Any]) -> None:
