@@ -139,3 +139,18 @@ def test_the_task_as_trained_randomised_and_resampled_steps_with_it() -> None:
         obs, objectives, costs, *_ = env.step(rng.uniform(-1, 1, (4, env.action_dim)))
     assert obs.shape == (4, env.obs_dim) and np.isfinite(objectives).all() and np.isfinite(costs).all()
     assert len(set(np.round(env.gait_phase, 9))) == 4  # each env at the clock its own actions set
+
+
+def test_a_finished_run_that_sets_its_cadence_is_not_told_to_export(tmp_path) -> None:
+    import json
+
+    from legged_cmorl.runner.next_steps import next_commands
+
+    for span, exported in ((0.3, False), (0.0, True)):
+        run = tmp_path / f"span{span}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"run": {"task": "quadruped",
+                                                             "env_overrides": {"cadence_span": span}}}))
+        commands = [command for command, _ in next_commands(run)]
+        assert any(c.startswith("legged-cmorl export") for c in commands) is exported
+        assert any(c.startswith("legged-cmorl explore") for c in commands)

@@ -9,25 +9,34 @@ from pathlib import Path
 from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
 
 
-def _task(run: Path) -> str | None:
+def _run_settings(run: Path) -> dict:
     try:
-        return json.loads((run / "config.json").read_text())["run"]["task"]
+        settings = json.loads((run / "config.json").read_text())["run"]
     except (OSError, ValueError, KeyError, TypeError):
-        return None
+        return {}
+    return settings if isinstance(settings, dict) else {}
+
+
+def _exportable(settings: dict) -> bool:
+    """False for a policy that sets its own gait clock (`cadence_span`), which the export refuses."""
+    overrides = settings.get("env_overrides")
+    return not (isinstance(overrides, dict) and overrides.get("cadence_span"))
 
 
 def next_commands(run_dir: str | Path) -> list[tuple[str, str]]:
     """(command, what it gives) for a finished run in `run_dir`: eval, explore (legged tasks: it shows the robot),
-    export, tensorboard."""
+    export (unless the export would refuse the policy), tensorboard."""
     run = Path(run_dir)
     q = shlex.quote
+    settings = _run_settings(run)
+    task = settings.get("task")
     rows = [(f"legged-cmorl eval {q(str(run))}", f"CP front, hypervolume and plots in {run / 'eval'}")]
-    if not is_mo_gymnasium_task(_task(run) or ""):
+    if not is_mo_gymnasium_task(task if isinstance(task, str) else ""):
         rows.append((f"legged-cmorl explore {q(str(run))}", "drag the preference in a browser and watch the robot"))
-    rows += [
-        (f"legged-cmorl export {q(str(run))} --out {q(str(run / 'export'))}", "policy.onnx, policy.pt, policy.json"),
-        (f"tensorboard --logdir {q(str(run / 'tb'))}", "the training curves"),
-    ]
+    if _exportable(settings):
+        rows.append((f"legged-cmorl export {q(str(run))} --out {q(str(run / 'export'))}",
+                     "policy.onnx, policy.pt, policy.json"))
+    rows.append((f"tensorboard --logdir {q(str(run / 'tb'))}", "the training curves"))
     return rows
 
 
