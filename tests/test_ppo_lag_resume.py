@@ -161,3 +161,15 @@ def test_what_a_ppo_lag_resume_cannot_continue_is_refused_before_anything_is_wri
     with pytest.raises(ValueError, match=r"ppo_lag_state.vec.obs: expected a finite array of shape \(16, "):
         resume(run, iterations=3, console=None)
     assert json.loads((run / "config.json").read_text())["run"]["iterations"] == 2
+    actor = dict(payload["rsl_rl_state"]["actor_state_dict"])
+    name = next(k for k, v in actor.items() if v.ndim == 2)
+    actor[name] = actor[name][:, :-1]  # one input too few: not this run's network
+    bad = {**payload, "rsl_rl_state": {**payload["rsl_rl_state"], "actor_state_dict": actor}}
+    save_checkpoint(run / "checkpoints" / "latest.pt", bad)
+    checkpoint = (run / "checkpoints" / "latest.pt").read_bytes()
+    with pytest.raises(CheckpointError, match="rsl_rl_state: does not load into this run's networks"):
+        resume(run, iterations=3, console=None)
+    assert json.loads((run / "config.json").read_text())["run"]["iterations"] == 2
+    assert {k: v for k, v in _files(run).items() if k.name != "latest.pt"} == \
+        {k: v for k, v in before.items() if k.name != "latest.pt"}
+    assert (run / "checkpoints" / "latest.pt").read_bytes() == checkpoint

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import io
 import json
 import shutil
 import sys
@@ -195,10 +196,31 @@ def resume(run_dir: str | Path, iterations: int | None = None, console: TextIO |
     _rows_up_to(run_dir / "metrics.jsonl", done)
     vec = _wrap(config, env)
     vec.load_state_dict(state["vec"])  # every field checked here, before anything is written
+    _check_rsl_rl_state(config, vec, rsl_rl_state, where)
     if messages is not None:
         print(f"resuming {run_dir} at iteration {done}", file=messages)
     _write_config(config, env, run_dir)
     return _train(config, vec, run_dir, console, (payload, done))
+
+
+def _check_rsl_rl_state(config: PpoLagConfig, vec: Any, state: dict[str, Any], where: Any) -> None:
+    """CheckpointError unless rsl_rl's saved dict loads into this run's runner (networks and optimiser): tried on a
+    throw-away runner, before anything is written; torch's generator is left as it was."""
+    import torch
+    from rsl_rl.runners import OnPolicyRunner
+
+    from legged_cmorl.checkpoint import CheckpointError
+
+    rng = torch.get_rng_state()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            probe = OnPolicyRunner(vec, copy.deepcopy(config.train_cfg()), log_dir=None, device="cpu")
+            probe.alg.load(state, None, True)
+    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{where}: rsl_rl_state: does not load into this run's networks ({reason})") from None
+    finally:
+        torch.set_rng_state(rng)
 
 
 def _wrap(config: PpoLagConfig, env: Any) -> Any:
