@@ -32,8 +32,8 @@ _STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_res
                "last_action", "physics"}
 _CADENCE_KEYS = {"gait_phase"}  # with `cadence_span` > 0 the clock is state of its own
 _NO_EFFECT = ("num_threads",)  # config fields a restored env may change: they do not alter any result
-PHYSICS_BACKENDS = ("mujoco", "warp")
-_DEFAULTS = field_defaults()  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
+PHYSICS_BACKENDS = ("mujoco", "warp")  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
+_DEFAULTS = field_defaults()  # what a saved config that lacks a newer field ran with
 
 
 def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
