@@ -17,6 +17,7 @@ from legged_cmorl.bench.learn import (
     reusable_run,
     summarise,
 )
+from legged_cmorl.checkpoint import make_payload, save_checkpoint
 from legged_cmorl.cli.tasks import describe
 from legged_cmorl.envs import TASKS
 from legged_cmorl.runner.cli import add_arguments, build_config
@@ -98,6 +99,9 @@ def test_bench_learn_trains_and_reuses_the_task_recipe(tmp_path: Path) -> None:
     run_dir.mkdir()
     (run_dir / "config.json").write_text(json.dumps(config))
     (run_dir / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i}) + "\n" for i in (1, 2)))
+    save_checkpoint(run_dir / "checkpoints" / "latest.pt", make_payload(  # the record of its last iteration
+        run_id=run_dir.name, iteration=2, algo="ls", task="biped", task_overrides={}, obs_dim=1, action_dim=1,
+        objective_names=["a"], constraint_names=["b"], network={}, actor={}))
     assert set(changed_settings(config)) - {"run.steps_per_env=4"} == expected_changes("ls", [], "biped")
     assert reusable_run("ls", "biped", 2, 8, 4, 0, run_dir) is not None
     # a biped run at the dataclass defaults (trained before the recipe existed) is not
