@@ -80,6 +80,12 @@ class TaskConfig:
 _FIELD_TYPES = typing.get_type_hints(TaskConfig)
 
 
+def sets_own_clock(overrides: Any) -> bool:
+    """Whether a task config (`to_dict()`, or a run's recorded `env_overrides`) lets the policy set its gait clock's
+    rate (`cadence_span` > 0), which the export does not carry."""
+    return isinstance(overrides, dict) and bool(overrides.get("cadence_span"))
+
+
 def field_defaults() -> dict[str, Any]:
     """Each field's default as `to_dict()` writes it (the robot has none)."""
     return {f.name: _jsonable(f.default) for f in fields(TaskConfig) if f.default is not dataclasses.MISSING}

@@ -175,7 +175,9 @@ def build_policy_json(meta: dict[str, Any], env: Any) -> dict[str, Any]:
     if "action_clip" not in overrides:
         raise PolicyJsonError(f"env.overrides: expected the resolved task config with 'action_clip', got keys "
                               f"{sorted(overrides)}")
-    if overrides.get("cadence_span"):
+    from legged_cmorl.envs.config import sets_own_clock
+
+    if sets_own_clock(overrides):
         raise PolicyJsonError(f"cadence_span: this policy sets its gait clock's rate ({overrides['cadence_span']}), "
                               "which the exported graph and policy.json do not describe; expected 0")
 

@@ -6,6 +6,7 @@ import json
 import shlex
 from pathlib import Path
 
+from legged_cmorl.envs.config import sets_own_clock
 from legged_cmorl.envs.mo_gymnasium import is_mo_gymnasium_task
 
 
@@ -15,12 +16,6 @@ def _run_settings(run: Path) -> dict:
     except (OSError, ValueError, KeyError, TypeError):
         return {}
     return settings if isinstance(settings, dict) else {}
-
-
-def _exportable(settings: dict) -> bool:
-    """False for a policy that sets its own gait clock (`cadence_span`), which the export refuses."""
-    overrides = settings.get("env_overrides")
-    return not (isinstance(overrides, dict) and overrides.get("cadence_span"))
 
 
 def next_commands(run_dir: str | Path) -> list[tuple[str, str]]:
@@ -33,7 +28,7 @@ def next_commands(run_dir: str | Path) -> list[tuple[str, str]]:
     rows = [(f"legged-cmorl eval {q(str(run))}", f"CP front, hypervolume and plots in {run / 'eval'}")]
     if not is_mo_gymnasium_task(task if isinstance(task, str) else ""):
         rows.append((f"legged-cmorl explore {q(str(run))}", "drag the preference in a browser and watch the robot"))
-    if _exportable(settings):
+    if not sets_own_clock(settings.get("env_overrides")):  # the export refuses such a policy
         rows.append((f"legged-cmorl export {q(str(run))} --out {q(str(run / 'export'))}",
                      "policy.onnx, policy.pt, policy.json"))
     rows.append((f"tensorboard --logdir {q(str(run / 'tb'))}", "the training curves"))
