@@ -127,6 +127,12 @@ def test_summary_statistics_skip_undefined_values() -> None:
     assert s["status"] == "partial" and s["error"] == "boom"
     assert s["mean"]["hypervolume"] == pytest.approx(0.3) and s["std"]["hypervolume"] == pytest.approx(np.sqrt(0.02))
     assert s["mean"]["sparsity"] == 0.01 and s["std"]["sparsity"] is None and s["n"]["sparsity"] == 1
+    # the table says a mean stands for fewer seeds than finished; a metric defined on every seed is unmarked
+    doc = {"task": "quadruped", "env_steps_per_run": 16, "iterations": 1, "num_envs": 4, "steps_per_env": 4,
+           "seeds": [0, 1, 2], "methods": {"ls": {**s, "runs": runs}}, "eval": {"grid": 2, "episodes": 1,
+                                                                              "horizon_s": 0.2}}
+    row = next(line for line in markdown_table(doc).splitlines() if line.startswith("| ls |"))
+    assert "| 0.300 ± 0.141 | 0.0100 (1/2 seeds) |" in row and row.count("seeds)") == 1
 
 
 def test_bad_bench_arguments_get_clear_errors(tmp_path: Path, capsys) -> None:

@@ -417,6 +417,14 @@ def _cell(mean: float | None, std: float | None, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + (f" ± {std:.{digits}f}" if std is not None else "")
 
 
+def _method_cell(method: dict[str, Any], key: str, digits: int = 3) -> str:
+    """`_cell` of one method's metric, marked "(k/n seeds)" when it is defined on fewer seeds than finished (the
+    sparsity of a one-point front)."""
+    cell = _cell(method["mean"][key], method["std"][key], digits)
+    k, n = method["n"].get(key, 0), method["seeds_ok"]
+    return cell + (f" ({k}/{n} seeds)" if 0 < k < n else "")
+
+
 def _seed_count(method: dict[str, Any]) -> str:
     """'k/n': how many of the evaluated seeds keep every constraint at every grid point."""
     share, n = method["mean"].get("all_feasible"), method["n"].get("all_feasible", 0)
@@ -433,23 +441,20 @@ def markdown_table(doc: dict[str, Any]) -> str:
              "train wall time (s) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, m in doc["methods"].items():
-        mean, std = m["mean"], m["std"]
         status = m["status"] + (f" ({m['seeds_ok']}/{m['seeds']})" if m["status"] != "failed" else "")
         if m["status"] != "ok":
             status += f": {m.get('error', '')}".replace("|", "/")
-        lines.append(f"| {name} | {status} | {_cell(mean['hypervolume'], std['hypervolume'])} | "
-                     f"{_cell(mean['sparsity'], std['sparsity'], 4)} | "
-                     f"{_cell(mean['expected_utility'], std['expected_utility'])} | "
-                     f"{_cell(mean['worst_violation'], std['worst_violation'])} | "
-                     f"{_cell(mean['walking_worst_violation'], std['walking_worst_violation'])} | "
-                     f"{_cell(mean['feasible_fraction'], std['feasible_fraction'], 2)} | "
+        lines.append(f"| {name} | {status} | {_method_cell(m, 'hypervolume')} | {_method_cell(m, 'sparsity', 4)} | "
+                     f"{_method_cell(m, 'expected_utility')} | {_method_cell(m, 'worst_violation')} | "
+                     f"{_method_cell(m, 'walking_worst_violation')} | {_method_cell(m, 'feasible_fraction', 2)} | "
                      f"{_seed_count(m)} | "
-                     + "".join(f"{_cell(mean[key], std[key], 2)} | " for key in (*TRACKING, "max_fall_rate"))
-                     + f"{_cell(mean['wall_time_s'], std['wall_time_s'], 1)} |")
+                     + "".join(f"{_method_cell(m, key, 2)} | " for key in (*TRACKING, "max_fall_rate"))
+                     + f"{_method_cell(m, 'wall_time_s', 1)} |")
     e = doc["eval"]
     lines += ["", f"Evaluation: grid {e['grid']}, {e['episodes']} walking episodes per preference and a stand episode "
               f"at the task's share of stand commands, {e['horizon_s']} s horizon; mean ± sample std over the seeds "
-              f"that finished. Worst violation: max over grid points and constraints of cost - threshold per step "
+              f"that finished, or over the k of them a metric is defined on, marked (k/n seeds) (sparsity needs "
+              f"two front points). Worst violation: max over grid points and constraints of cost - threshold per step "
               f"(0: all feasible); walking only: the same on the walking commands alone. Tracking "
               f"(`legged-cmorl eval`'s tracking.json: the task's command grid, no randomisation): the speed end's "
               f"worst per-axis error; the least achieved / commanded speed on forward commands >= 0.5 m/s over "
