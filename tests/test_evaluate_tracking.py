@@ -26,8 +26,8 @@ def _make(task: str):
 def _steering_policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
     """A fixed function of (obs, w) that differs per command and preference, so a swapped row would show."""
     a = np.zeros((obs.shape[0], 12), dtype=np.float32)
-    a[:, 1] = 0.15 * obs[:, 6] * w[:, 0]  # thigh offsets driven by the commanded vx (obs scale 2) and w
-    a[:, 4] = -0.3 * obs[:, 7]
+    a[:, 1] = 0.15 * obs[:, 9] * w[:, 0]  # thigh offsets driven by the commanded vx (obs[9], scale 2) and w
+    a[:, 4] = -0.3 * obs[:, 10]  # and the commanded vy
     a[:, 7] = 0.2 * w[:, 1]
     return a
 
@@ -95,12 +95,82 @@ def test_rows_match_single_env_rollouts_measured_by_hand():
     for row in still["points"][0]["commands"]:
         np.testing.assert_allclose(row["error"], np.abs(row["command"]), atol=0.03)
         # it stands on all four feet and never steps: the gait reference's swing phases are all foot-contact cost
-        assert row["gait"] == {"stance_share": [1.0] * 4, "all_feet_down": 1.0, "touchdown_hz": 0.0}
+        assert row["gait"] == {"stance_share": [1.0] * 4, "all_feet_down": 1.0, "touchdown_hz": 0.0,
+                               "step_hz": 0.0, "clock_hz": pytest.approx(1.0 / still["gait_period_s"])}
         assert row["costs"][0] == pytest.approx(0.0 if row["name"] == "stand" else 0.5, abs=0.02)
     assert still["constraints"] == {"names": ["foot_contact", "balance", "height"],
                                     "thresholds": pytest.approx([0.4, 0.025, 0.025])}
     assert still["points"][0]["max_lin_error"] == pytest.approx(1.5, abs=0.03)
     assert "forward 0.50->" in format_tracking_summary(still)
+
+
+def _twitching_policy():
+    """Every 25 control steps the front-left leg folds up for 1 step (its foot leaves the ground for 2-3 steps,
+    a bounce) and 10 steps later for 7 (a step of 8 steps in the air); the other legs hold the default pose."""
+    calls = [0]
+
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        a = np.zeros((obs.shape[0], 12), dtype=np.float32)
+        k = calls[0] % 25
+        if k == 0 or 10 <= k < 17:
+            a[:, 1] = a[:, 2] = -3.0
+        calls[0] += 1
+        return a
+
+    return policy
+
+
+def test_steps_are_touchdowns_after_min_air_s_off_the_ground():
+    """step_hz counts a touchdown only after the foot was up for at least min_air_s; touchdown_hz counts every
+    one. Counted here by hand, foot by foot, on a one-robot rollout of the same policy."""
+    config = TrackingConfig(horizon_s=3.0, settle_s=0.4, robots=1, min_air_s=0.06)
+    doc = evaluate_tracking(_twitching_policy(), _make("quadruped"), np.array([[1.0, 0.0]]), config)
+    env = make("quadruped", num_envs=1, resample_commands=False, randomize=False)
+    env.reset()
+    env.set_commands(np.zeros(3))
+    obs, policy = env.observe(), _twitching_policy()
+    contacts = [env.foot_contacts[0].copy()]
+    for _ in range(doc["horizon_steps"]):
+        obs, *_ = env.step(policy(obs, np.array([[1.0, 0.0]])))
+        contacts.append(env.foot_contacts[0].copy())
+    min_air = 3  # 0.06 s of 0.02 s control steps
+    touchdowns = steps = 0
+    for foot in range(4):
+        air = 0
+        for t in range(1, len(contacts)):
+            down, was_down = contacts[t][foot], contacts[t - 1][foot]
+            if t > doc["settle_steps"] and down and not was_down:
+                touchdowns += 1
+                steps += air >= min_air
+            air = 0 if down else air + 1
+    window = doc["horizon_steps"] - doc["settle_steps"]
+    stand = doc["points"][0]["commands"][0]
+    assert stand["name"] == "stand"
+    assert stand["gait"]["touchdown_hz"] == pytest.approx(touchdowns / 4 / (window * doc["control_dt"]))
+    assert stand["gait"]["step_hz"] == pytest.approx(steps / 4 / (window * doc["control_dt"]))
+    assert 0 < steps < touchdowns  # the twitch's bounces are touchdowns, not steps
+    assert doc["config"]["min_air_s"] == 0.06
+    with pytest.raises(ValueError, match="min_air_s"):
+        TrackingConfig(min_air_s=-0.01).validate()
+
+
+def test_clock_rate_is_the_one_the_policy_sets():
+    """With `cadence_span` s the last action a sets the clock to (1 + s clip(a, -1, 1)) / period: the reported
+    rate per command is that of the action the policy gives it (here +1, 0, -1 by the command's sign of vx)."""
+    def make_env(num_envs: int, seed: int = 0, **overrides):
+        return make("quadruped", num_envs=num_envs, seed=seed, cadence_span=0.3, **overrides)
+
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        a = np.zeros((obs.shape[0], 13), dtype=np.float32)
+        a[:, 12] = np.sign(obs[:, 9])  # the commanded vx (obs[9], scale 2)
+        return a
+
+    config = TrackingConfig(horizon_s=1.0, settle_s=0.2, robots=1)
+    doc = evaluate_tracking(policy, make_env, np.array([[1.0, 0.0]]), config)
+    period = doc["gait_period_s"]
+    for row in doc["points"][0]["commands"]:
+        expected = (1.0 + 0.3 * np.sign(row["command"][0])) / period
+        assert row["gait"]["clock_hz"] == pytest.approx(expected, rel=1e-9), row["name"]
 
 
 def test_a_robot_that_falls_is_counted_and_never_passes():

@@ -82,5 +82,5 @@ def test_shipped_policy_still_walks_as_its_tracking_evaluation_records(task):
             np.testing.assert_allclose(new["commands"][i]["costs"], old["commands"][i]["costs"], atol=1e-6)
             np.testing.assert_allclose(new["commands"][i]["gait"]["stance_share"],
                                        old["commands"][i]["gait"]["stance_share"], atol=1e-9)
-            for key in ("all_feet_down", "touchdown_hz"):
+            for key in ("all_feet_down", "touchdown_hz", "step_hz", "clock_hz"):
                 assert new["commands"][i]["gait"][key] == pytest.approx(old["commands"][i]["gait"][key], abs=1e-9)

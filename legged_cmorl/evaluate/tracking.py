@@ -8,8 +8,10 @@ transport CoT = power / (m g |v_xy|) at the achieved planar speed (walking comma
 Beside them, what the velocity alone cannot show: each constraint's mean cost per step over the same window (the
 task's constraints hold on its command mix; one command may cost more than the threshold) and the gait the robot
 walks with: each foot's stance share, the share of steps with every foot down (near 1: shuffling or marching in
-place) and touchdowns per foot and second (the gait reference's own rate is 1 / period; many more: feet that
-vibrate on the ground instead of stepping).
+place), touchdowns per foot and second (the gait reference's own rate is 1 / period; many more: feet that
+vibrate on the ground instead of stepping) and steps per foot and second: the touchdowns after at least `min_air_s`
+in the air, so a bounce or a short slip out of contact within a stance is a touchdown but not a step; and the gait
+clock's rate (1 / period, unless the task lets the policy set it: `cadence_span`).
 
 A robot that falls is reset by the env and would go on walking: from its fall on, its steps are left out of the
 velocity and power means, and the fall is counted. A robot that falls before the measurement window has no
@@ -42,6 +44,8 @@ class TrackingConfig:
     randomize: bool = False
     push_interval_s: float = 2.5  # with randomize: a push every this many seconds
     max_envs: int = 1024
+    # s a foot must be off the ground before a touchdown counts as a step (the trot's swing lasts 0.25 s)
+    min_air_s: float = 0.06
 
     def validate(self) -> None:
         if not (np.isfinite(self.horizon_s) and np.isfinite(self.settle_s) and 0 <= self.settle_s < self.horizon_s):
@@ -53,6 +57,8 @@ class TrackingConfig:
             raise ValueError(f"push_interval_s: expected a positive number, got {self.push_interval_s!r}")
         if not isinstance(self.max_envs, (int, np.integer)) or self.max_envs < 1:
             raise ValueError(f"max_envs: expected an integer >= 1, got {self.max_envs!r}")
+        if not (np.isfinite(self.min_air_s) and self.min_air_s >= 0):
+            raise ValueError(f"min_air_s: expected a number of seconds >= 0, got {self.min_air_s!r}")
 
 
 def tracking_commands(lin_vel_x: tuple[float, float], lin_vel_y: tuple[float, float],
@@ -123,7 +129,7 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
         w = preferences[start:start + points_per_chunk]
         env = make_env(num_envs=len(w) * per_point, seed=config.seed + index, **overrides)
         cmd = np.tile(np.repeat(commands, R, axis=0), (len(w), 1))
-        parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, facts.horizon, facts.settle))
+        parts.append(_rollout(policy, env, np.repeat(w, per_point, axis=0), cmd, facts))
     stats = {key: np.concatenate([p[key] for p in parts]).reshape(P, C, R, *parts[0][key].shape[1:])
              for key in parts[0]}
     return _document(preferences, rows, commands, stats, facts, config)
@@ -139,6 +145,7 @@ class _Facts:
     dt: float  # control step, s
     horizon: int  # steps per episode
     settle: int  # steps before the measured window
+    min_air: int  # control steps a foot is off the ground before its touchdown is a step
 
     @classmethod
     def of(cls, env: Any, config: TrackingConfig) -> _Facts:
@@ -148,11 +155,12 @@ class _Facts:
                    constraints={"names": list(env.constraint_names),
                                 "thresholds": [float(d) for d in env.constraint_thresholds]},
                    gait_period_s=float(env.robot.gait.period_s), dt=dt, horizon=horizon,
-                   settle=min(int(round(config.settle_s / dt)), horizon - 1))
+                   settle=min(int(round(config.settle_s / dt)), horizon - 1),
+                   min_air=int(np.ceil(config.min_air_s / dt - 1e-9)))
 
 
-def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.ndarray, horizon: int,
-             settle: int) -> dict[str, np.ndarray]:
+def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.ndarray, facts: _Facts
+             ) -> dict[str, np.ndarray]:
     from legged_cmorl.envs.terms import base_ang_vel, base_lin_vel
 
     B = env.num_envs
@@ -164,11 +172,19 @@ def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.nda
     cost_sum = np.zeros((B, env.num_constraints))
     down = np.asarray(env.foot_contacts, dtype=bool)
     stance_sum, feet_down_sum, touchdowns = np.zeros(down.shape), np.zeros(B), np.zeros(down.shape)
-    for t in range(horizon):
+    steps, air = np.zeros(down.shape), np.zeros(down.shape, dtype=np.int64)  # air: control steps off the ground
+    phase, clock_sum = np.asarray(env.gait_phase, dtype=np.float64), np.zeros(B)
+    for t in range(facts.horizon):
         obs, _obj, cost, terminated, _trunc, info = env.step(np.asarray(policy(obs, w), dtype=np.float32))
         alive &= ~np.asarray(terminated, dtype=bool)
         was_down, down = down, np.asarray(env.foot_contacts, dtype=bool)
-        if t >= settle:
+        touchdown = down & ~was_down
+        step = touchdown & (air >= facts.min_air)
+        air = np.where(down, 0, air + 1)
+        # the clock's advance over the step (its phase wraps at 1; a robot reset this step is left out below)
+        was_phase, phase = phase, np.asarray(env.gait_phase, dtype=np.float64)
+        clock_hz = np.mod(phase - was_phase, 1.0) / facts.dt
+        if t >= facts.settle:
             # velocities of the state the step ended in; a robot that fell this step is already reset: skip it
             lin, ang = base_lin_vel(env.qpos, env.qvel), base_ang_vel(env.qvel)
             vel_sum[alive] += np.stack([lin[:, 0], lin[:, 1], ang[:, 2]], axis=1)[alive]
@@ -176,13 +192,16 @@ def _rollout(policy: PreferencePolicy, env: Any, w: np.ndarray, commands: np.nda
             cost_sum[alive] += np.asarray(cost, dtype=np.float64)[alive]
             stance_sum[alive] += down[alive]
             feet_down_sum[alive] += down.all(axis=1)[alive]
-            touchdowns[alive] += (down & ~was_down)[alive]
+            touchdowns[alive] += touchdown[alive]
+            steps[alive] += step[alive]
+            clock_sum[alive] += clock_hz[alive]
             counted += alive
     with np.errstate(invalid="ignore", divide="ignore"):
         return {"velocity": vel_sum / counted[:, None], "power": power_sum / counted, "fell": ~alive,
                 "costs": cost_sum / counted[:, None], "stance": stance_sum / counted[:, None],
                 "all_feet_down": feet_down_sum / counted,
-                "touchdown_hz": touchdowns.mean(axis=1) / (counted * float(env.control_dt))}
+                "touchdown_hz": touchdowns.mean(axis=1) / (counted * facts.dt),
+                "step_hz": steps.mean(axis=1) / (counted * facts.dt), "clock_hz": clock_sum / counted}
 
 
 def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: dict[str, np.ndarray], facts: _Facts,
@@ -192,10 +211,11 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
         # a command whose every robot fell before the window has no velocity: NaN, never a pass
         warnings.simplefilter("ignore", RuntimeWarning)
         mean_v, mean_p = np.nanmean(velocity, axis=2), np.nanmean(power, axis=2)
-        # per (p, c): [M] costs, [F] stance shares, every-foot-down share, touchdowns per foot and second
+        # per (p, c): [M] costs, [F] stance shares, every-foot-down share, touchdowns and steps per foot and second
         costs, stance = np.nanmean(stats["costs"], axis=2), np.nanmean(stats["stance"], axis=2)
         feet_down = np.nanmean(stats["all_feet_down"], axis=2)
-        touchdown_hz = np.nanmean(stats["touchdown_hz"], axis=2)
+        touchdown_hz, step_hz = np.nanmean(stats["touchdown_hz"], axis=2), np.nanmean(stats["step_hz"], axis=2)
+        clock_hz = np.nanmean(stats["clock_hz"], axis=2)
     none_measured = ~np.isfinite(mean_p)  # every robot of the command fell before the window
     error = np.abs(mean_v - commands[None])
     speed = np.hypot(mean_v[..., 0], mean_v[..., 1])
@@ -211,7 +231,8 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
                 "error": _floats(error[p, c]), "fell": float(fell[p, c].mean()), "power_w": _float(mean_p[p, c]),
                 "cot": _float(cot[p, c]), "costs": _floats(costs[p, c]),
                 "gait": {"stance_share": _floats(stance[p, c]), "all_feet_down": _float(feet_down[p, c]),
-                         "touchdown_hz": _float(touchdown_hz[p, c])},
+                         "touchdown_hz": _float(touchdown_hz[p, c]), "step_hz": _float(step_hz[p, c]),
+                         "clock_hz": _float(clock_hz[p, c])},
             })
         walking = planar & ~none_measured[p]
         points.append({
@@ -222,7 +243,7 @@ def _document(preferences: np.ndarray, rows: list, commands: np.ndarray, stats: 
             "mean_power_w": _float(np.mean(mean_p[p, walking])) if walking.any() else None,
         })
     return {
-        "format": "legged-cmorl-tracking/2", "config": asdict(config), "control_dt": facts.dt,
+        "format": "legged-cmorl-tracking/3", "config": asdict(config), "control_dt": facts.dt,
         "horizon_steps": facts.horizon, "settle_steps": facts.settle, "robot_mass_kg": facts.mass,
         "constraints": facts.constraints, "gait_period_s": facts.gait_period_s,
         "commands": [{"name": n, "command": list(c)} for n, c in rows], "points": points,
@@ -272,7 +293,8 @@ def tracking_summary(doc: dict[str, Any], min_forward: float = 0.5) -> dict[str,
 
 def format_tracking(doc: dict[str, Any]) -> str:
     """A table a person reads at a glance: per preference, the achieved (vx, vy, yaw) of every command, its power
-    and CoT, the share of steps with every foot down, touchdowns per foot and second, and each constraint's cost."""
+    and CoT, the share of steps with every foot down, touchdowns and steps per foot and second, and each
+    constraint's cost."""
     names = [c["name"] for c in doc["commands"]]
     cost_names = doc["constraints"]["names"]
     lines = ["costs: " + ", ".join(f"{n} (d = {d:g})" for n, d in zip(cost_names, doc["constraints"]["thresholds"]))]
@@ -291,13 +313,14 @@ def format_tracking(doc: dict[str, Any]) -> str:
             costs = " ".join(_fmt(c) for c in row["costs"])
             lines.append(f"    {name:<28} cmd ({cmd})  got ({got})  fell {row['fell']:.0%}  "
                          f"P {_fmt(row['power_w'], '.0f')} W  CoT {_fmt(row['cot'])}  all feet down {down}  "
-                         f"touchdowns {_fmt(gait['touchdown_hz'], '.1f')} Hz  costs {costs}")
+                         f"touchdowns {_fmt(gait['touchdown_hz'], '.1f')} Hz  steps {_fmt(gait['step_hz'], '.1f')} Hz"
+                         f"  clock {_fmt(gait['clock_hz'])} Hz  costs {costs}")
     return "\n".join(lines)
 
 
 def format_tracking_summary(doc: dict[str, Any]) -> str:
     """One line per preference: worst errors, falls, the forward commands' achieved speed, walking power, CoT and
-    touchdowns per foot and second."""
+    steps per foot and second."""
     forward = forward_rows(doc)
     lines = []
     for point in doc["points"]:
@@ -305,10 +328,10 @@ def format_tracking_summary(doc: dict[str, Any]) -> str:
         speeds = " ".join(f"{point['commands'][i]['command'][0]:.2f}->{_fmt(point['commands'][i]['achieved'][0])}"
                           for i in forward)
         cot = [point["commands"][i]["cot"] for i in forward]
-        steps = " ".join(_fmt(point["commands"][i]["gait"]["touchdown_hz"], ".1f") for i in forward)
+        steps = " ".join(_fmt(point["commands"][i]["gait"]["step_hz"], ".1f") for i in forward)
         lines.append(f"w = ({w})  max error {_fmt(point['max_lin_error'])} m/s {_fmt(point['max_yaw_error'])} rad/s"
                      f"  fell {point['fell']:.0%}  forward {speeds}  power {_fmt(point['mean_power_w'], '.0f')} W"
-                     f"  CoT {' '.join(_fmt(c) for c in cot)}  touchdowns {steps} Hz")
+                     f"  CoT {' '.join(_fmt(c) for c in cot)}  steps {steps} Hz")
     return "\n".join(lines)
 
 

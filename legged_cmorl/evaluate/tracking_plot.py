@@ -2,9 +2,9 @@
 
 Panels: forward/backward speed (vx) on the commands that move only along x, lateral speed (vy) on the lateral
 commands, yaw rate on the turning-in-place commands, each against the identity line (perfect tracking); then the
-mean joint power, the cost of transport and the touchdowns per foot and second (against the gait reference's
-1 / period) on the forward commands. One colour per preference, from the first objective's end (dark) to the
-last's (light).
+mean joint power, the cost of transport and the steps per foot and second (solid; touchdowns, which count bounces
+too, dotted; against the gait reference's 1 / period) on the forward commands. One colour per preference, from the
+first objective's end (dark) to the last's (light).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def plot_tracking(doc: dict[str, Any], path: str | os.PathLike) -> None:
     speeds = commands[forward, 0]
     panels = ((axes[3], lambda row: row["power_w"], "mean joint power (W)"),
               (axes[4], lambda row: row["cot"], "cost of transport"),
-              (axes[5], lambda row: row["gait"]["touchdown_hz"], "touchdowns per foot (Hz)"))
+              (axes[5], lambda row: row["gait"]["step_hz"], "steps per foot (Hz)"))
     for ax, value, label in panels:
         for point, colour in zip(points, colours):
             ax.plot(speeds, [_value(value(point["commands"][i])) for i in forward], "-o", color=colour, ms=4,
@@ -62,10 +62,13 @@ def plot_tracking(doc: dict[str, Any], path: str | os.PathLike) -> None:
         ax.set(title=f"{label.split(' (')[0]}, forward", xlabel="commanded vx (m/s)", ylabel=label)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
+    for point, colour in zip(points, colours):  # every touchdown, bounces included
+        axes[5].plot(speeds, [_value(point["commands"][i]["gait"]["touchdown_hz"]) for i in forward], ":",
+                     color=colour, lw=1.0)
     reference = 1.0 / doc["gait_period_s"]
     axes[5].axhline(reference, color="0.6", lw=1, ls="--")
-    axes[5].annotate("gait reference", (0.02, reference), xycoords=("axes fraction", "data"), xytext=(0, 3),
-                     textcoords="offset points", fontsize=8, color="0.4")
+    axes[5].annotate("gait reference; dotted: touchdowns", (0.02, reference), xycoords=("axes fraction", "data"),
+                     xytext=(0, 3), textcoords="offset points", fontsize=8, color="0.4")
     axes[5].set_ylim(0, max(2.0 * reference, axes[5].get_ylim()[1]))
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, title="preference w")
