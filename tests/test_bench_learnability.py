@@ -22,7 +22,9 @@ def test_verdict_needs_every_command_within_tolerance_and_no_fall():
 def test_two_iterations_train_score_and_fail_the_verdict(capsys):
     """An all but untrained policy stands: the check runs end to end and says it does not track (exit 1)."""
     rc = cli_main(["bench", "learnability", "--iterations", "2", "--num-envs", "32", "--steps", "8", "--json"])
-    doc = json.loads(capsys.readouterr().out)
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert "2/2" in err  # the progress bar counted both iterations (on stderr: stdout stays one JSON object)
     assert rc == 1 and doc["verdict"] == "PPO does not track every command"
     assert doc["iterations"] == 2 and doc["ppo_train_cfg"]["num_steps_per_env"] == 8
     for name in ("deterministic", "randomized"):

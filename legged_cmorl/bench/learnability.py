@@ -19,6 +19,7 @@ import contextlib
 import copy
 import io
 import json
+import sys
 import time
 from typing import Any
 
@@ -41,12 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="a ppo-lag config override (as `legged-cmorl train --algo ppo-lag --set`), repeatable")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (it goes to stderr)")
 
 
 def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: int, seed: int,
-                       overrides: list[str]) -> tuple[Any, Any, dict[str, Any], int]:
+                       overrides: list[str], progress: bool = False) -> tuple[Any, Any, dict[str, Any], int]:
     """(inference policy on numpy (obs, w), the env, the rsl_rl train_cfg, iterations) after training; `iterations`
-    None: the task's default training length."""
+    None: the task's default training length. `progress`: a bar of iterations on stderr."""
     import torch
     from rsl_rl.runners import OnPolicyRunner
     from tensordict import TensorDict
@@ -62,7 +64,8 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
     train_cfg = {**config.train_cfg(), "save_interval": 10**9, "check_for_nan": True}
     torch.manual_seed(seed)
     torch.set_num_threads(config.run.torch_threads)
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints a block per iteration
+    bar = _count_iterations(vec, steps, config.run.iterations, f"ppo {task}") if progress else contextlib.nullcontext()
+    with bar, contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints a block per iteration
         runner = OnPolicyRunner(vec, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
         runner.learn(num_learning_iterations=config.run.iterations)
     inference = runner.get_inference_policy()
@@ -73,6 +76,25 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
             return inference(TensorDict({"policy": full}, batch_size=[len(full)])).numpy()
 
     return policy, env, train_cfg, config.run.iterations
+
+
+def _count_iterations(vec: Any, steps: int, iterations: int, desc: str) -> Any:
+    """A tqdm bar on stderr that advances once per `steps` calls of `vec.step` (one rsl_rl rollout, i.e. one
+    iteration); counting only, the training is the same with or without it."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=iterations, desc=desc, unit="it", mininterval=1.0, dynamic_ncols=True, file=sys.stderr)
+    step, calls = vec.step, [0]
+
+    def counted(actions: Any) -> Any:
+        out = step(actions)
+        calls[0] += 1
+        if calls[0] % steps == 0:
+            bar.update(1)
+        return out
+
+    vec.step = counted
+    return bar
 
 
 def verdict(point: dict[str, Any], lin_tolerance: float) -> dict[str, Any]:
@@ -88,7 +110,8 @@ def main(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     policy, env, train_cfg, iterations = train_tracking_ppo(args.task, args.iterations, args.num_envs, args.steps,
-                                                            args.seed, list(args.overrides))
+                                                            args.seed, list(args.overrides),
+                                                            progress=not args.no_progress)
     train_s = time.perf_counter() - start
     w = np.eye(env.num_objectives)[:1]
 
