@@ -19,8 +19,12 @@ import contextlib
 import copy
 import io
 import json
+import shutil
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,6 +34,7 @@ from legged_cmorl.argtypes import seed as seed_arg
 
 LIN_TOLERANCE = {"quadruped": 0.1, "biped": 0.15}  # m/s per linear axis (the locomotion targets)
 YAW_TOLERANCE = 0.15  # rad/s
+POLICY_FOLDER_ENTRIES = ("checkpoints", "learnability.json")  # what --run-dir writes
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,12 +48,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a ppo-lag config override (as `legged-cmorl train --algo ppo-lag --set`), repeatable")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (it goes to stderr)")
+    parser.add_argument("--run-dir", type=Path, default=None,
+                        help="keep the trained policy: RUN_DIR/checkpoints/latest.pt (for `legged-cmorl eval` and "
+                             "`explore`) and RUN_DIR/learnability.json; an empty or new folder")
+    parser.add_argument("--force", action="store_true", help="with --run-dir: replace this command's earlier result")
+
+
+@dataclass
+class TrackingPpo:
+    """What `train_tracking_ppo` leaves: the inference policy on numpy (obs, w), the env it trained on, the ppo-lag
+    config it was configured from, rsl_rl's train_cfg and its saved dict (`alg.save()`) after the last iteration."""
+
+    policy: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    env: Any
+    config: Any
+    train_cfg: dict[str, Any]
+    rsl_rl_state: dict[str, Any]
+
+    @property
+    def iterations(self) -> int:
+        return int(self.config.run.iterations)
 
 
 def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: int, seed: int,
-                       overrides: list[str], progress: bool = False) -> tuple[Any, Any, dict[str, Any], int]:
-    """(inference policy on numpy (obs, w), the env, the rsl_rl train_cfg, iterations) after training; `iterations`
-    None: the task's default training length. `progress`: a bar of iterations on stderr."""
+                       overrides: list[str], progress: bool = False) -> TrackingPpo:
+    """Stock PPO on velocity tracking alone; `iterations` None: the task's default training length. `progress`: a
+    bar of iterations on stderr."""
     import torch
     from rsl_rl.runners import OnPolicyRunner
     from tensordict import TensorDict
@@ -69,13 +94,49 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
         runner = OnPolicyRunner(vec, copy.deepcopy(train_cfg), log_dir=None, device="cpu")
         runner.learn(num_learning_iterations=config.run.iterations)
     inference = runner.get_inference_policy()
+    state = runner.alg.save()
+    state["iter"], state["infos"] = config.run.iterations - 1, None  # rsl_rl's 0-based last iteration
 
     def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
         full = torch.from_numpy(np.concatenate([obs, w], axis=1).astype(np.float32))
         with torch.no_grad():
             return inference(TensorDict({"policy": full}, batch_size=[len(full)])).numpy()
 
-    return policy, env, train_cfg, config.run.iterations
+    return TrackingPpo(policy, env, config, train_cfg, state)
+
+
+def save_policy_folder(run_dir: Path, trained: TrackingPpo, result: dict[str, Any]) -> Path:
+    """RUN_DIR/checkpoints/latest.pt (+ iter_N.pt): the trained actor in the project's checkpoint format, algo
+    "ppo", policy-only, so `legged-cmorl eval RUN_DIR` and `legged-cmorl explore RUN_DIR` read it; and
+    RUN_DIR/learnability.json, this command's result. There is no config.json: the folder is not a run that
+    `legged-cmorl train --resume` could continue."""
+    from legged_cmorl.io import atomic_write_text
+    from legged_cmorl.runner.ppo_lag_checkpoints import save_ppo_lag_checkpoint
+
+    checkpoint = save_ppo_lag_checkpoint(run_dir / "checkpoints", trained.env, trained.config.network,
+                                         trained.config.ppo_lag.gamma, run_dir.name, trained.rsl_rl_state,
+                                         algo="ppo")
+    atomic_write_text(run_dir / "learnability.json", json.dumps(result, indent=2) + "\n")
+    return checkpoint
+
+
+def prepare_policy_folder(run_dir: Path, force: bool) -> Path:
+    """`run_dir` resolved and created, checked before anything trains: a new or empty folder, or with `force` one
+    that holds this command's result alone (which is then removed). Anything else is refused, nothing deleted."""
+    run_dir = run_dir.expanduser().resolve()
+    if run_dir.exists() and not run_dir.is_dir():
+        raise SystemExit(f"--run-dir: {run_dir} is a file; expected a folder")
+    found = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    if found:
+        ours = set(found) <= set(POLICY_FOLDER_ENTRIES)
+        if not (force and ours):
+            hint = "; --force replaces this command's earlier result" if ours else ""
+            raise SystemExit(f"--run-dir: {run_dir} is not empty ({', '.join(found)}){hint}")
+        for name in found:
+            path = run_dir / name
+            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
 
 
 def _count_iterations(vec: Any, steps: int, iterations: int, desc: str) -> Any:
@@ -108,26 +169,32 @@ def main(args: argparse.Namespace) -> int:
     from legged_cmorl.envs import make
     from legged_cmorl.evaluate.tracking import TrackingConfig, evaluate_tracking, format_tracking
 
+    run_dir = prepare_policy_folder(args.run_dir, args.force) if args.run_dir is not None else None
     start = time.perf_counter()
-    policy, env, train_cfg, iterations = train_tracking_ppo(args.task, args.iterations, args.num_envs, args.steps,
-                                                            args.seed, list(args.overrides),
-                                                            progress=not args.no_progress)
+    trained = train_tracking_ppo(args.task, args.iterations, args.num_envs, args.steps, args.seed,
+                                 list(args.overrides), progress=not args.no_progress)
     train_s = time.perf_counter() - start
+    policy, env, train_cfg, iterations = trained.policy, trained.env, trained.train_cfg, trained.iterations
     w = np.eye(env.num_objectives)[:1]
+    task_overrides = dict(trained.config.run.env_overrides)
 
     def make_env(num_envs: int, seed: int = 0, **overrides: Any):
-        return make(args.task, num_envs=num_envs, seed=seed, **overrides)
+        """The env PPO trained on (its task overrides), with the evaluation's own settings on top."""
+        return make(args.task, num_envs=num_envs, seed=seed, **{**task_overrides, **overrides})
 
     tolerance = LIN_TOLERANCE.get(args.task, 0.1)
     result: dict[str, Any] = {"task": args.task, "iterations": iterations, "num_envs": args.num_envs,
                               "steps_per_env": args.steps, "seed": args.seed, "train_s": train_s,
-                              "ppo_train_cfg": train_cfg}
+                              "task_overrides": task_overrides, "ppo_train_cfg": train_cfg}
     for name, randomize in (("deterministic", False), ("randomized", True)):
         doc = evaluate_tracking(policy, make_env, w, TrackingConfig(robots=8 if randomize else 1,
                                                                     randomize=randomize, seed=args.seed))
         result[name] = {"verdict": verdict(doc["points"][0], tolerance), "tracking": doc}
     passed = all(result[k]["verdict"]["tracks_every_command"] for k in ("deterministic", "randomized"))
     result["verdict"] = "PPO tracks every command" if passed else "PPO does not track every command"
+    if run_dir is not None:
+        result["run_dir"] = str(run_dir)
+        save_policy_folder(run_dir, trained, result)
     if args.json:
         print(json.dumps(result))
     else:
@@ -137,6 +204,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"{name}: max error {v['max_lin_error']} m/s (tolerance {tolerance}), {v['max_yaw_error']} rad/s "
                   f"(tolerance {YAW_TOLERANCE}), fell {v['fell']:.0%}")
         print(f"verdict: {result['verdict']} after {iterations} iterations ({train_s:.0f} s of training)")
-        print(f"next: legged-cmorl train --task {args.task}")
+        print(f"next: legged-cmorl explore {run_dir}" if run_dir is not None
+              else f"next: legged-cmorl train --task {args.task}")
     return 0 if passed else 1
 

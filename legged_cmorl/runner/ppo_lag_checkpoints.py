@@ -50,8 +50,10 @@ def universal_actor_state(actor_state: dict[str, torch.Tensor], obs_dim: int, nu
 
 
 def save_ppo_lag_checkpoint(folder: Path, env: Any, network: NetworkConfig, gamma: float, run_id: str,
-                            rsl_rl_state: dict[str, Any], resume_state: dict[str, Any] | None = None) -> Path:
-    """checkpoints/iter_NNNNNN.pt and latest.pt from rsl_rl's saved dict (its "iter" is 0-based, N = iter + 1).
+                            rsl_rl_state: dict[str, Any], resume_state: dict[str, Any] | None = None,
+                            algo: str = "ppo-lag") -> Path:
+    """checkpoints/iter_NNNNNN.pt and latest.pt from rsl_rl's saved dict (its "iter" is 0-based, N = iter + 1);
+    `algo` names the trainer ("ppo": stock PPO of `bench learnability`).
 
     `resume_state` ({"vec": the Lagrangian wrapper's `state_dict()`, "torch_rng": torch's generator}) is stored as
     `ppo_lag_state`: with it `legged-cmorl train --resume` continues the run exactly."""
@@ -59,7 +61,7 @@ def save_ppo_lag_checkpoint(folder: Path, env: Any, network: NetworkConfig, gamm
     actor = universal_actor_state(rsl_rl_state["actor_state_dict"], int(env.obs_dim), int(env.num_objectives),
                                   int(env.action_dim), network)
     extra = {} if resume_state is None else {"ppo_lag_state": resume_state}
-    payload = make_payload(run_id=run_id, iteration=iteration, algo="ppo-lag", **env_record(env),
+    payload = make_payload(run_id=run_id, iteration=iteration, algo=algo, **env_record(env),
                            gamma=float(gamma), network=network.to_dict(), actor=actor, rsl_rl_state=rsl_rl_state,
                            **extra)
     path = folder / f"iter_{iteration:06d}.pt"
