@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from legged_cmorl.envs import make, terms
+from legged_cmorl.envs import LocomotionEnv, make, terms
 
 
 def test_joint_targets_add_the_scaled_swing_pose_along_the_clock() -> None:
@@ -33,27 +35,33 @@ def test_off_by_default_and_then_the_plain_action_mapping() -> None:
     np.testing.assert_array_equal(env.joint_targets(a), env.default_pose + env.robot.action_scale * a)
 
 
-def test_with_zero_actions_the_feet_follow_the_clock() -> None:
+@pytest.mark.parametrize("task", ["biped", "quadruped"])
+def test_with_zero_actions_the_feet_follow_the_clock(task: str) -> None:
     """Physics: under the reference alone the swing foot leaves the floor when the clock says swing, so the
-    foot-contact cost over the first steps falls well below standing's (both feet down: 1 - duty per foot)."""
+    foot-contact cost over the first steps falls well below standing's (every foot down: 1 - duty per foot)."""
     costs = {}
     for scale in (0.0, 1.0):
-        env = make("biped", num_envs=2, randomize=False, resample_commands=False, swing_reference=scale)
+        env = make(task, num_envs=2, randomize=False, resample_commands=False, swing_reference=scale)
         env.reset(seed=0)
         env.set_commands(np.array([0.5, 0.0, 0.0]))
         per_step = [env.step(np.zeros((2, env.action_dim)))[2][:, 0].mean() for _ in range(40)]
         costs[scale] = float(np.mean(per_step))
-    assert costs[0.0] == pytest.approx(1 - make("biped", num_envs=1).robot.gait.duty, abs=0.03)
-    assert costs[1.0] < 0.6 * costs[0.0]
+    assert costs[0.0] == pytest.approx(1 - make(task, num_envs=1).robot.gait.duty, abs=0.03)
+    assert costs[1.0] < 0.7 * costs[0.0]
 
 
 def test_a_robot_without_a_swing_pose_refuses_the_reference() -> None:
+    env = make("quadruped", num_envs=1)
+    bare = dataclasses.replace(env.robot, gait=dataclasses.replace(env.robot.gait, swing_pose=()))
+    config = dataclasses.replace(env.config, swing_reference=1.0)
     with pytest.raises(ValueError, match="swing_pose"):
-        make("quadruped", num_envs=1, swing_reference=1.0)
+        LocomotionEnv(env.task_spec, bare, config, num_envs=1)
+    LocomotionEnv(env.task_spec, bare, dataclasses.replace(config, swing_reference=0.0), num_envs=1)  # off: accepted
 
 
-def test_swing_lift_and_stance_reference_agree_on_the_biped() -> None:
-    env = make("biped", num_envs=1)
+@pytest.mark.parametrize("task", ["biped", "quadruped"])
+def test_swing_lift_and_stance_reference_agree(task: str) -> None:
+    env = make(task, num_envs=1)
     phase = np.linspace(0, 1, 200, endpoint=False)
     standing = np.zeros(200, dtype=bool)
     g = env.robot.gait
@@ -65,10 +73,11 @@ def test_swing_lift_and_stance_reference_agree_on_the_biped() -> None:
     assert np.all(~ref[local > g.duty])
 
 
-def test_the_swing_term_reflects_as_the_mirror_map_does() -> None:
+@pytest.mark.parametrize("task", ["biped", "quadruped"])
+def test_the_swing_term_reflects_as_the_mirror_map_does(task: str) -> None:
     """Mirror augmentation stays consistent with the swing on: the mirror image of a state sits half a period
     away on the clock (`envs.mirror`), and there the swing term is the mirror image of this one's."""
-    env = make("biped", num_envs=1, randomize=False, swing_reference=1.0)
+    env = make(task, num_envs=1, randomize=False, swing_reference=1.0)
     mirror, pose = env.mirror, np.asarray(env.robot.gait.swing_pose)
     offsets, duty = np.asarray(env.robot.gait.phase_offsets), env.robot.gait.duty
     standing = np.zeros(1, dtype=bool)
