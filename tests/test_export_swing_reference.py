@@ -18,31 +18,35 @@ pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:D
 OVERRIDES = {"swing_reference": 0.7}
 
 
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    env = make("biped", num_envs=1, **OVERRIDES)
+@pytest.fixture(scope="module", params=["biped", "quadruped"])
+def exported(request, tmp_path_factory):
+    task = request.param
+    env = make(task, num_envs=1, **OVERRIDES)
     actor = random_actor(env.obs_dim, env.num_objectives, env.action_dim, seed=3)
     with torch.no_grad():
         actor.mean_net[-1].weight.mul_(0.2)
-    payload = checkpoint_payload(actor, "biped", list(env.objective_names), list(env.constraint_names),
+    payload = checkpoint_payload(actor, task, list(env.objective_names), list(env.constraint_names),
                                  task_overrides=OVERRIDES, run_id="run-swing", iteration=1)
     root = tmp_path_factory.mktemp("swing")
     save_checkpoint(root / "run" / "checkpoints" / "latest.pt", payload)
-    return pipeline.export_policy(root / "run", root / "out")
+    return task, pipeline.export_policy(root / "run", root / "out")
 
 
 def test_policy_json_states_the_swing_term(exported) -> None:
+    task, exported = exported
     doc = json.loads((exported.out_dir / "policy.json").read_text())
     gait = doc["gait"]
     assert gait["swing_reference"] == 0.7
-    assert np.asarray(gait["swing_pose"]).shape == (2, 10)
+    robot = make(task, num_envs=1).robot
+    assert np.asarray(gait["swing_pose"]).shape == (len(robot.foot_geoms), len(robot.joint_names))
     assert gait["stand_threshold"] == 0.1
     assert "swing_pose" in doc["control"]["joint_target"]
 
 
 def test_exported_joint_targets_equal_the_envs_along_a_rollout(exported) -> None:
     """Through stance, swing and a stand command (row 2), both files' joint_targets are what the env applies."""
-    env = make("biped", num_envs=3, seed=0, randomize=False, resample_commands=False, **OVERRIDES)
+    task, exported = exported
+    env = make(task, num_envs=3, seed=0, randomize=False, resample_commands=False, **OVERRIDES)
     obs = env.reset(seed=0)
     env.set_commands(np.array([[0.5, 0.0, 0.0], [0.0, 0.0, -0.4], [0.0, 0.0, 0.0]]))
     obs = env.observe()
@@ -50,7 +54,7 @@ def test_exported_joint_targets_equal_the_envs_along_a_rollout(exported) -> None
     scripted = torch.jit.load(str(exported.out_dir / "policy.pt"))
     preference = np.full((3, 2), 0.5, dtype=np.float32)
     swung = 0
-    for _ in range(45):  # more than one clock period (37.5 steps)
+    for _ in range(45):  # more than one clock period (biped 37.5 steps, quadruped 25)
         actions, targets = session.run(["actions", "joint_targets"], {"obs": obs, "preference": preference})
         clipped = np.clip(actions.astype(np.float64), -env.config.action_clip, env.config.action_clip)
         expected = env.joint_targets(clipped)
