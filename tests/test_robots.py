@@ -197,6 +197,9 @@ def _sub(pattern: str, repl: str, flags: int = re.M) -> Callable[[str], str]:
     return edit
 
 
+SWING_POSE = r"^swing_pose = \[.*?^\]\n"  # the robot's multi-line swing pose, replaced whole
+
+
 def _swing_pose(rows: int, joints: int) -> str:
     return f"swing_pose = {[[0.0] * joints] * rows}\n"
 
@@ -236,9 +239,11 @@ TOML_CASES = {
     "gait offset out of [0, 1)": (_sub(r"^phase_offsets = .*$", "phase_offsets = [0.0, 0.5, 1.5, 0.0]"),
                                   "gait.phase_offsets[2]", "[0, 1)"),
     "gait duty": (_sub(r"^duty = .*$", "duty = 1.0"), "gait.duty", "(0, 1)"),
-    "swing pose rows": (_sub(r"\Z", _swing_pose(3, 12)), "gait.swing_pose", "4 rows"),
-    "swing pose row length": (_sub(r"\Z", _swing_pose(4, 11)), "gait.swing_pose[0]", "12 joint offsets"),
-    "swing pose type": (_sub(r"\Z", "swing_pose = [0.1, 0.2]\n"), "gait.swing_pose[0]", "list of numbers"),
+    "swing pose rows": (_sub(SWING_POSE, _swing_pose(3, 12), re.M | re.S), "gait.swing_pose", "4 rows"),
+    "swing pose row length": (_sub(SWING_POSE, _swing_pose(4, 11), re.M | re.S), "gait.swing_pose[0]",
+                              "12 joint offsets"),
+    "swing pose type": (_sub(SWING_POSE, "swing_pose = [0.1, 0.2]\n", re.M | re.S), "gait.swing_pose[0]",
+                        "list of numbers"),
     "control_dt not a multiple": (_sub(r"^control_dt = .*$", "control_dt = 0.0125"), "control_dt", "0.005"),
     "physics_dt differs": (_sub(r"^physics_dt = .*$", "physics_dt = 0.002"), "physics_dt", "0.005"),
     "min_height above nominal": (_sub(r"^min_height = .*$", "min_height = 0.3"), "min_height", "below nominal"),
