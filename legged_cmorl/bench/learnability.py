@@ -95,7 +95,7 @@ def train_tracking_ppo(task: str, iterations: int | None, num_envs: int, steps: 
         runner.learn(num_learning_iterations=config.run.iterations)
     inference = runner.get_inference_policy()
     state = runner.alg.save()
-    state["iter"], state["infos"] = config.run.iterations - 1, None  # rsl_rl's 0-based last iteration
+    state["iter"], state["infos"] = runner.current_learning_iteration, None  # as the runner's own save() has them
 
     def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
         full = torch.from_numpy(np.concatenate([obs, w], axis=1).astype(np.float32))
