@@ -15,7 +15,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 # `.NAME.PID-XXXXXXXX.tmp` (files written before the PID was part of the name: `.NAME.XXXXXXXX.tmp`)
@@ -53,11 +53,38 @@ def remove_stale_temporaries(folder: str | os.PathLike, pattern: re.Pattern[str]
         match = pattern.match(entry.name)
         if match is None or not _writer_gone(match.group(1)):
             continue
-        if entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry)
-        else:
-            entry.unlink()
+        _remove(entry)
         removed.append(entry)
+    return removed
+
+
+def _remove(entry: Path) -> None:
+    """`entry` removed: a folder with its contents, a file or a symlink itself (never what a link points to)."""
+    if entry.is_dir() and not entry.is_symlink():
+        shutil.rmtree(entry)
+    else:
+        entry.unlink()
+
+
+def present_entries(folder: str | os.PathLike, names: Iterable[str]) -> list[str]:
+    """Those of `names` that exist in `folder` (a dangling symlink counts), in the order given."""
+    folder = Path(folder)
+    return [name for name in names if (folder / name).is_symlink() or (folder / name).exists()]
+
+
+def remove_entries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
+    """Remove the entries `names` of `folder` (plain names, no separators), those that exist; returns what was
+    removed. A symlink is removed itself, never followed: a run folder's `checkpoints` linked elsewhere loses the
+    link, not the files it points to."""
+    folder = Path(folder)
+    removed: list[Path] = []
+    for name in names:
+        if not name or name in (".", "..") or "/" in name or os.sep in name:
+            raise ValueError(f"remove_entries: {name!r} is not a plain entry name")
+        entry = folder / name
+        if entry.is_symlink() or entry.exists():
+            _remove(entry)
+            removed.append(entry)
     return removed
 
 

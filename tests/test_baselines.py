@@ -227,6 +227,20 @@ def test_two_ppo_lag_iterations_on_the_quadruped_write_a_run_folder_that_eval_sc
     assert not (tmp_path / "x").exists()  # nothing written for a bad task
 
 
+def test_ppo_lag_force_replaces_a_linked_checkpoints_folder_not_what_it_points_to(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    train_ppo_lag("quadruped", iterations=1, num_envs=4, run_dir=run_dir, overrides=["steps_per_env=4"], console=None)
+    kept = tmp_path / "kept"
+    (run_dir / "checkpoints").rename(kept)
+    (run_dir / "checkpoints").symlink_to(kept, target_is_directory=True)
+    before = sorted(p.name for p in kept.iterdir())
+    assert before  # the first run's checkpoint, now behind the link
+    train_ppo_lag("quadruped", iterations=1, num_envs=4, run_dir=run_dir, overrides=["steps_per_env=4"], force=True,
+                  console=None)
+    assert sorted(p.name for p in kept.iterdir()) == before
+    assert not (run_dir / "checkpoints").is_symlink() and latest_checkpoint(run_dir) is not None
+
+
 def test_the_train_command_arguments_drive_a_ppo_lag_run(tmp_path: Path, capsys) -> None:
     """`legged-cmorl train --algo ppo-lag ...` hands its parsed arguments to `main_from_train_args`."""
     import argparse

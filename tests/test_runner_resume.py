@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 
 import numpy as np
@@ -131,6 +132,18 @@ def test_occupied_run_folder_is_refused_and_left_alone(tmp_path):
     # --force replaces it
     Session.new(small_config(1), tmp_path / "run", force=True, env_factory=analytic_factory()).run(progress=False)
     assert [row["iteration"] for row in read_metrics(tmp_path / "run")] == [1]
+
+
+def test_force_replaces_a_linked_checkpoints_folder_not_what_it_points_to(tmp_path):
+    Session.new(small_config(1), tmp_path / "run", env_factory=analytic_factory()).run(progress=False)
+    kept = tmp_path / "kept"
+    shutil.move(tmp_path / "run" / "checkpoints", kept)
+    (tmp_path / "run" / "checkpoints").symlink_to(kept, target_is_directory=True)
+    before = sorted(p.name for p in kept.iterdir())
+    Session.new(small_config(1), tmp_path / "run", force=True, env_factory=analytic_factory()).run(progress=False)
+    assert sorted(p.name for p in kept.iterdir()) == before  # the link's target keeps its files
+    assert not (tmp_path / "run" / "checkpoints").is_symlink()
+    assert load_checkpoint(tmp_path / "run")["iteration"] == 1
 
 
 def test_corrupt_or_mismatched_checkpoints_are_refused(tmp_path):

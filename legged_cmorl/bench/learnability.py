@@ -19,7 +19,6 @@ import contextlib
 import copy
 import io
 import json
-import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -123,6 +122,8 @@ def save_policy_folder(run_dir: Path, trained: TrackingPpo, result: dict[str, An
 def prepare_policy_folder(run_dir: Path, force: bool) -> Path:
     """`run_dir` resolved and created, checked before anything trains: a new or empty folder, or with `force` one
     that holds this command's result alone (which is then removed). Anything else is refused, nothing deleted."""
+    from legged_cmorl.io import remove_entries
+
     run_dir = run_dir.expanduser().resolve()
     if run_dir.exists() and not run_dir.is_dir():
         raise SystemExit(f"--run-dir: {run_dir} is a file; expected a folder")
@@ -132,9 +133,7 @@ def prepare_policy_folder(run_dir: Path, force: bool) -> Path:
         if not (force and ours):
             hint = "; --force replaces this command's earlier result" if ours else ""
             raise SystemExit(f"--run-dir: {run_dir} is not empty ({', '.join(found)}){hint}")
-        for name in found:
-            path = run_dir / name
-            shutil.rmtree(path) if path.is_dir() and not path.is_symlink() else path.unlink()
+        remove_entries(run_dir, found)
     run_dir.mkdir(parents=True, exist_ok=True)
     return run_dir
 

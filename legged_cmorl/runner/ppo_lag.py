@@ -27,13 +27,12 @@ import contextlib
 import copy
 import io
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from legged_cmorl.io import atomic_write_text
+from legged_cmorl.io import atomic_write_text, present_entries, remove_entries
 from legged_cmorl.runner.config import (
     ConfigError,
     PpoLagConfig,
@@ -50,14 +49,12 @@ LEGACY_LOG_DIR = "rsl_rl"  # runs written before the common layout: rsl_rl/model
 def _prepare_run_dir(run_dir: Path, force: bool) -> None:
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"run_dir: expected a folder for the run, found a file at {run_dir}")
-    found = [name for name in RUN_MARKERS + (LEGACY_LOG_DIR,) if (run_dir / name).exists()]
+    found = present_entries(run_dir, RUN_MARKERS + (LEGACY_LOG_DIR,)) if run_dir.is_dir() else []
     if found and not force:
         raise ConfigError(f"run_dir: {run_dir} already holds a run ({', '.join(found)}); pass force=True "
                                   f"(--force) to replace it")
     run_dir.mkdir(parents=True, exist_ok=True)
-    for name in found:
-        path = run_dir / name
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    remove_entries(run_dir, found)
 
 
 class _IterationLog:

@@ -11,7 +11,6 @@ rank's envs (trainer_state["ranks"]), after the ranks' parameters were compared.
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -20,7 +19,7 @@ from typing import Any
 
 from legged_cmorl.algo.reduce import Reducer
 from legged_cmorl.checkpoint import load_checkpoint, save_checkpoint
-from legged_cmorl.io import atomic_write_text, remove_stale_temporaries
+from legged_cmorl.io import atomic_write_text, present_entries, remove_entries, remove_stale_temporaries
 from legged_cmorl.runner.config import TrainConfig, load_config_file
 from legged_cmorl.runner.logger import MetricsLogger
 from legged_cmorl.runner.stop_flag import StopFlag
@@ -51,7 +50,7 @@ def default_run_dir(config: TrainConfig) -> Path:
 
 
 def holds_run(run_dir: Path) -> list[str]:
-    return [name for name in RUN_MARKERS if (run_dir / name).exists()]
+    return present_entries(run_dir, RUN_MARKERS)
 
 
 def remove_run_temporaries(run_dir: Path) -> list[Path]:
@@ -95,9 +94,7 @@ class Session:
             return cls(config, run_dir, trainer, None, True)
         # nothing was written up to here
         run_dir.mkdir(parents=True, exist_ok=True)
-        for name in found:
-            path = run_dir / name
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        remove_entries(run_dir, found)
         removed = remove_run_temporaries(run_dir)
         atomic_write_text(run_dir / "config.json", json.dumps(config.to_dict(), indent=2) + "\n")
         return cls(config, run_dir, trainer, None, True, removed)
