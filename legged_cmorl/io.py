@@ -66,10 +66,15 @@ def _remove(entry: Path) -> None:
         entry.unlink()
 
 
+def _present(entry: Path) -> bool:
+    """`entry` exists, or is a symlink (a dangling one included: `exists()` follows links)."""
+    return entry.is_symlink() or entry.exists()
+
+
 def present_entries(folder: str | os.PathLike, names: Iterable[str]) -> list[str]:
     """Those of `names` that exist in `folder` (a dangling symlink counts), in the order given."""
     folder = Path(folder)
-    return [name for name in names if (folder / name).is_symlink() or (folder / name).exists()]
+    return [name for name in names if _present(folder / name)]
 
 
 def remove_entries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path]:
@@ -82,7 +87,7 @@ def remove_entries(folder: str | os.PathLike, names: Iterable[str]) -> list[Path
         if not name or name in (".", "..") or "/" in name or os.sep in name:
             raise ValueError(f"remove_entries: {name!r} is not a plain entry name")
         entry = folder / name
-        if entry.is_symlink() or entry.exists():
+        if _present(entry):
             _remove(entry)
             removed.append(entry)
     return removed

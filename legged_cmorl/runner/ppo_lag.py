@@ -49,7 +49,7 @@ LEGACY_LOG_DIR = "rsl_rl"  # runs written before the common layout: rsl_rl/model
 def _prepare_run_dir(run_dir: Path, force: bool) -> None:
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"run_dir: expected a folder for the run, found a file at {run_dir}")
-    found = present_entries(run_dir, RUN_MARKERS + (LEGACY_LOG_DIR,)) if run_dir.is_dir() else []
+    found = present_entries(run_dir, RUN_MARKERS + (LEGACY_LOG_DIR,))  # none where run_dir does not exist
     if found and not force:
         raise ConfigError(f"run_dir: {run_dir} already holds a run ({', '.join(found)}); pass force=True "
                                   f"(--force) to replace it")
