@@ -15,7 +15,7 @@ import typing
 from dataclasses import dataclass, fields
 from typing import Any
 
-from legged_cmorl.envs.terms import OBJECTIVES
+from legged_cmorl.envs.terms import OBJECTIVES, faded_share
 from legged_cmorl.settings import coerce
 
 
@@ -49,6 +49,10 @@ class TaskConfig:
     # Share of the robot's gait.swing_pose added to the joint targets along each foot's swing phase (terms.swing_lift):
     # the clock's steps as a feed-forward motion the policy corrects. 0: off (targets are default + scale * action).
     swing_reference: float = 0.0
+    # (start, end) in control steps of the batch (env.step calls since the env was made): the swing share is
+    # swing_reference until start, then falls linearly to 0 at end and stays 0, so the policy takes the steps over
+    # from the feed-forward motion during training. None: the share stays swing_reference.
+    swing_fade: tuple[int, int] | None = None
     # s > 0: one action beyond the joints' sets the gait clock's rate, (1 + s * clip(a, -1, 1)) / gait.period_s, so
     # the policy chooses its cadence within +-s of the robot's; the clock becomes part of the state. 0: off (the
     # clock runs at the robot's period from the episode's start).
@@ -78,6 +82,17 @@ class TaskConfig:
 
 
 _FIELD_TYPES = typing.get_type_hints(TaskConfig)
+
+
+def settled_overrides(overrides: dict[str, Any], batch_steps: int) -> dict[str, Any]:
+    """`overrides` (a task config's `to_dict()` or a run's recorded env overrides) as the env stands after
+    `batch_steps` control steps: with a `swing_fade`, the swing share reached by then, held constant. A fresh env
+    made with the result acts as the trained one does at that point (evaluation, explorer, export)."""
+    fade = overrides.get("swing_fade")
+    if fade is None:
+        return dict(overrides)
+    share = faded_share(float(overrides.get("swing_reference") or 0.0), (int(fade[0]), int(fade[1])), batch_steps)
+    return {**overrides, "swing_reference": share, "swing_fade": None}
 
 
 def sets_own_clock(overrides: Any) -> bool:
@@ -136,6 +151,8 @@ def _coerce(key: str, value: Any) -> Any:
             raise ValueError(f"objectives: expected distinct names, got {list(value)}")
     if key == "cadence_span" and not 0.0 <= value < 1.0:
         raise ValueError(f"cadence_span: expected a share in [0, 1) (0: off), got {value!r}")
+    if key == "swing_fade" and value is not None and not 0 <= value[0] < value[1]:
+        raise ValueError(f"swing_fade: expected [start, end] control steps with 0 <= start < end, got {list(value)}")
     if key == "num_threads" and value < 0:
         raise ValueError(f"num_threads: expected an integer >= 0 (0: automatic), got {value!r}")
     if isinstance(value, float):

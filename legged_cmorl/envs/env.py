@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from legged_cmorl.envs import terms
-from legged_cmorl.envs.config import TaskConfig, field_defaults
+from legged_cmorl.envs.config import TaskConfig, field_defaults, settled_overrides
 from legged_cmorl.envs.mirror import Mirror, mirror_maps
 from legged_cmorl.envs.observation import ObservationBuilder, ObsTerm, make_layout
 from legged_cmorl.envs.physics import BatchPhysics, build_task_model, check_array, check_keys
@@ -31,6 +31,7 @@ STATE_FORMAT = 1
 _STATE_KEYS = {"format", "task", "num_envs", "config", "seed", "rng", "needs_reset", "episode_step", "commands",
                "last_action", "physics"}
 _CADENCE_KEYS = {"gait_phase"}  # with `cadence_span` > 0 the clock is state of its own
+_FADE_KEYS = {"batch_steps"}  # with `swing_fade` the swing share depends on how many steps the batch has taken
 _NO_EFFECT = ("num_threads",)  # config fields a restored env may change: they do not alter any result
 PHYSICS_BACKENDS = ("mujoco", "warp")  # `mujoco.batch` (physics.py) and MuJoCo Warp (physics_warp.py)
 _DEFAULTS = field_defaults()  # what a saved config that lacks a newer field ran with
@@ -64,7 +65,6 @@ class LocomotionEnv:
         self.robot = robot
         self.config = config
         self.num_envs = int(num_envs)
-        self.overrides: dict[str, Any] = config.to_dict()
 
         self.model, foot_adr, term_adr = build_task_model(robot)
         self.physics_dt = float(self.model.opt.timestep)
@@ -114,7 +114,10 @@ class LocomotionEnv:
         self._phase_offsets = np.asarray(robot.gait.phase_offsets, dtype=np.float64)
         if config.swing_reference and not robot.gait.swing_pose:
             raise ValueError(f"swing_reference: robot {robot.name!r} declares no gait.swing_pose; expected 0")
+        if config.swing_fade is not None and not config.swing_reference:
+            raise ValueError("swing_fade: the swing reference is off (swing_reference 0); expected None")
         self._swing_pose = np.asarray(robot.gait.swing_pose, dtype=np.float64)  # [F, nu]; read only when on
+        self.batch_steps = 0  # env.step calls since the env was made (times the swing fade)
         self._foot_geoms = np.array([m.geom(g).id for g in robot.foot_geoms])
         base = m.body(robot.base_body).id
         self._base_body = base
@@ -215,13 +218,25 @@ class LocomotionEnv:
     def stance_reference(self) -> np.ndarray:
         return terms.stance_reference(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
 
+    @property
+    def overrides(self) -> dict[str, Any]:
+        """The task config this env runs under now, as `make` overrides: `config.to_dict()`, with a swing fade
+        replaced by the share it has reached (`settled_overrides`)."""
+        return settled_overrides(self.config.to_dict(), self.batch_steps)
+
+    @property
+    def swing_share(self) -> float:
+        """The share of gait.swing_pose the next step adds: swing_reference, faded along `swing_fade` if set."""
+        return terms.faded_share(self.config.swing_reference, self.config.swing_fade, self.batch_steps)
+
     def joint_targets(self, actions: np.ndarray) -> np.ndarray:
         """Position targets [B, nu] for clipped float64 actions [B, nu] at the current clock: default pose +
         action_scale * action, plus the swing reference where the task turns it on."""
         targets = self.default_pose + self.robot.action_scale * actions[:, :self.num_joints]
-        if self.config.swing_reference:
+        share = self.swing_share
+        if share:
             lift = terms.swing_lift(self.gait_phase, self._phase_offsets, self.robot.gait.duty, self.standing)
-            targets = targets + self.config.swing_reference * (lift @ self._swing_pose)
+            targets = targets + share * (lift @ self._swing_pose)
         return targets
 
     @property
@@ -340,6 +355,7 @@ class LocomotionEnv:
             self._push()
         res = phys.step()
         self.episode_step += 1
+        self.batch_steps += 1
         self._advance_clock(a)
 
         qpos, qvel = phys.qpos, phys.qvel
@@ -417,6 +433,7 @@ class LocomotionEnv:
             "last_action": self._last_action.copy(),
             "physics": self.physics.state_dict(),
             **({"gait_phase": self._phase.copy()} if self._cadence_span > 0 else {}),
+            **({"batch_steps": self.batch_steps} if self.config.swing_fade is not None else {}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -425,7 +442,9 @@ class LocomotionEnv:
         Every field is checked before anything changes, so a refused state leaves this env as it was (the one
         check after the change is the physics' bit-for-bit check of the re-derived model constants).
         """
-        check_keys(state, _STATE_KEYS | (_CADENCE_KEYS if self._cadence_span > 0 else set()), "env_state")
+        optional = (_CADENCE_KEYS if self._cadence_span > 0 else set()) | (
+            _FADE_KEYS if self.config.swing_fade is not None else set())
+        check_keys(state, _STATE_KEYS | optional, "env_state")
         if state["format"] != STATE_FORMAT:
             raise ValueError(f"env_state.format: expected {STATE_FORMAT}, got {state['format']!r}")
         if state["task"] != self.task:
@@ -454,6 +473,11 @@ class LocomotionEnv:
         last_action = check_array(state["last_action"], "env_state.last_action", (B, self.action_dim), np.floating)
         if not (np.all(np.isfinite(commands)) and np.all(np.isfinite(last_action))):
             raise ValueError("env_state.commands / last_action: expected finite values")
+        batch_steps = self.batch_steps
+        if self.config.swing_fade is not None:
+            batch_steps = state["batch_steps"]
+            if isinstance(batch_steps, bool) or not isinstance(batch_steps, (int, np.integer)) or batch_steps < 0:
+                raise ValueError(f"env_state.batch_steps: expected an integer >= 0, got {batch_steps!r}")
         phase = None
         if self._cadence_span > 0:
             phase = check_array(state["gait_phase"], "env_state.gait_phase", (B,), np.floating)
@@ -469,6 +493,7 @@ class LocomotionEnv:
         self._last_action = last_action.astype(np.float64)  # step() rebinds it too
         if phase is not None:
             self._phase = phase.astype(np.float64)
+        self.batch_steps = int(batch_steps)
 
     def close(self) -> None:
         self.physics = None  # releases the batch's thread pool

@@ -88,6 +88,15 @@ def swing_lift(phase: np.ndarray, phase_offsets: np.ndarray, duty: float, standi
     return np.where((local < duty) | standing[:, None], 0.0, lift)
 
 
+def faded_share(share: float, fade: tuple[int, int] | None, steps: int) -> float:
+    """`share` until `steps` reaches fade[0], then linearly down to 0 at fade[1] and 0 after; `share` when `fade`
+    is None."""
+    if fade is None:
+        return float(share)
+    start, end = fade
+    return float(share) * min(1.0, max(0.0, (end - steps) / (end - start)))
+
+
 def is_standing(commands: np.ndarray, threshold: float) -> np.ndarray:
     """An env is told to stand when |v_xy command| < threshold and |yaw-rate command| < threshold, bool [B]."""
     return (np.hypot(commands[:, 0], commands[:, 1]) < threshold) & (np.abs(commands[:, 2]) < threshold)

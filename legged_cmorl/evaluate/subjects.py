@@ -205,6 +205,7 @@ def is_rsl_rl_run(path: str | os.PathLike) -> bool:
 def subject_from_rsl_rl_run(path: str | os.PathLike) -> EvalSubject:
     """An `EvalSubject` for an rsl_rl-trained run folder (its checkpoints/latest.pt) or one of its checkpoint files
     (checkpoints/iter_N.pt; the old layout's rsl_rl/model_N.pt)."""
+    from legged_cmorl.envs.config import settled_overrides
     from legged_cmorl.runner.ppo_lag import latest_checkpoint
 
     path = Path(path)
@@ -223,6 +224,9 @@ def subject_from_rsl_rl_run(path: str | os.PathLike) -> EvalSubject:
                                       task_overrides=dict(run.get("env_overrides") or {}), algo=run["algo"])
     subject.run_dir = run_dir
     subject.iteration = subject.iteration + 1  # rsl_rl stores the 0-based index of the last iteration done
+    # rsl_rl's runner steps the env steps_per_env times an iteration: the env as it stood at this checkpoint
+    steps = subject.iteration * int(data["rsl_rl"].get("num_steps_per_env") or 0)
+    subject.task_overrides = settled_overrides(subject.task_overrides, steps)
     gamma = (data.get("ppo_lag") or {}).get("gamma")
     subject.gamma = float(gamma) if isinstance(gamma, (int, float)) else None
     return subject
