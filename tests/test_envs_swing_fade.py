@@ -17,20 +17,24 @@ def _expected_share(steps: int) -> float:
     return {0: 0.8, 1: 0.8, 2: 0.8, 3: 0.8, 4: 0.6, 5: 0.4, 6: 0.2}.get(steps, 0.0)
 
 
+def _swing_term(env) -> np.ndarray:
+    """The swing pose along the clock at share 1, computed from the gait terms [B, nu]."""
+    g = env.robot.gait
+    lift = terms.swing_lift(env.gait_phase, np.asarray(g.phase_offsets), g.duty, env.standing)
+    return lift @ np.asarray(g.swing_pose)
+
+
 def test_the_share_holds_then_falls_linearly_to_zero_and_the_targets_follow() -> None:
     env = make("quadruped", num_envs=2, seed=0, randomize=False, resample_commands=False, **FADE)
     plain = make("quadruped", num_envs=2, seed=0, randomize=False, resample_commands=False)
     env.reset(seed=0)
     env.set_commands(np.array([0.5, 0.0, 0.0]))
-    pose = np.asarray(env.robot.gait.swing_pose)
     actions = np.random.default_rng(0).uniform(-1, 1, (2, env.action_dim))
     swung = 0
     for t in range(10):
         assert env.batch_steps == t and env.swing_share == pytest.approx(_expected_share(t), abs=1e-12)
         lift = env.joint_targets(actions) - plain.joint_targets(actions)  # plain: no swing, same mapping
-        g = env.robot.gait
-        expected = _expected_share(t) * terms.swing_lift(env.gait_phase, np.asarray(g.phase_offsets), g.duty,
-                                                         env.standing) @ pose
+        expected = _expected_share(t) * _swing_term(env)
         np.testing.assert_allclose(lift, expected, atol=1e-12)
         swung += int(np.abs(expected).max() > 1e-3)
         env.step(actions)
@@ -103,9 +107,7 @@ def test_the_settled_config_makes_an_env_that_acts_as_the_faded_one(steps: int) 
     assert rebuilt.swing_share == pytest.approx(env.swing_share, abs=1e-12)
     actions = np.random.default_rng(3).uniform(-1, 1, (2, env.action_dim))
     np.testing.assert_allclose(rebuilt.joint_targets(actions), env.joint_targets(actions), atol=1e-12)
-    full = env.joint_targets(actions) + (0.8 - env.swing_share) * (
-        terms.swing_lift(env.gait_phase, np.asarray(env.robot.gait.phase_offsets), env.robot.gait.duty,
-                         env.standing) @ np.asarray(env.robot.gait.swing_pose))
+    full = env.joint_targets(actions) + (0.8 - env.swing_share) * _swing_term(env)
     if steps in (5, 6):  # mid-fade, a foot in swing: the unfaded share would have moved the targets
         assert np.abs(full - env.joint_targets(actions)).max() > 1e-3
 

@@ -176,16 +176,16 @@ def main(args: argparse.Namespace) -> int:
     policy, env, train_cfg, iterations = trained.policy, trained.env, trained.train_cfg, trained.iterations
     w = np.eye(env.num_objectives)[:1]
     task_overrides = dict(trained.config.run.env_overrides)
-    trained_env = env.overrides  # the training env as it stands after the last iteration (a swing fade settled)
+    scored_on = env.overrides  # the training env's config after the last iteration (a swing fade settled)
 
     def make_env(num_envs: int, seed: int = 0, **overrides: Any):
         """The env PPO trained on, as it ended, with the evaluation's own settings on top."""
-        return make(args.task, num_envs=num_envs, seed=seed, **{**trained_env, **overrides})
+        return make(args.task, num_envs=num_envs, seed=seed, **{**scored_on, **overrides})
 
     tolerance = LIN_TOLERANCE.get(args.task, 0.1)
     result: dict[str, Any] = {"task": args.task, "iterations": iterations, "num_envs": args.num_envs,
                               "steps_per_env": args.steps, "seed": args.seed, "train_s": train_s,
-                              "task_overrides": task_overrides, "scored_on": trained_env, "ppo_train_cfg": train_cfg}
+                              "task_overrides": task_overrides, "scored_on": scored_on, "ppo_train_cfg": train_cfg}
     for name, randomize in (("deterministic", False), ("randomized", True)):
         doc = evaluate_tracking(policy, make_env, w, TrackingConfig(robots=8 if randomize else 1,
                                                                     randomize=randomize, seed=args.seed))
