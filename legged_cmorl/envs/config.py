@@ -27,6 +27,10 @@ class TaskConfig:
 
     # Objective scales.
     tracking_sigma2: float = 0.25  # (m/s)^2 and (rad/s)^2, width of the exp() tracking kernels
+    # None: the width is tracking_sigma2 at every command. f in (0, 1]: below 1 m/s (1 rad/s) it shrinks with the
+    # command, tracking_sigma2 * max(|cmd|, f)^2, so standing scores as little at a slow command as at 1 m/s
+    # (terms.kernel_widths).
+    tracking_width_floor: float | None = None
     # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w - tracking error / tracking_sigma2)
     power_scale_w: float = 100.0
     smoothness_scale: float = 0.1  # smoothness = exp(-mean (a - a_prev)^2 / smoothness_scale)
@@ -149,6 +153,8 @@ def _coerce(key: str, value: Any) -> Any:
                 raise ValueError(f"objectives: unknown objective {name!r}; known: {sorted(OBJECTIVES)}")
         if len(set(value)) != len(value):
             raise ValueError(f"objectives: expected distinct names, got {list(value)}")
+    if key == "tracking_width_floor" and value is not None and not 0.0 < value <= 1.0:
+        raise ValueError(f"tracking_width_floor: expected a command size in (0, 1] (None: off), got {value!r}")
     if key == "cadence_span" and not 0.0 <= value < 1.0:
         raise ValueError(f"cadence_span: expected a share in [0, 1) (0: off), got {value!r}")
     if key == "swing_fade" and value is not None and not 0 <= value[0] < value[1]:

@@ -113,11 +113,32 @@ def tracking_error_sq(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np
     return err_lin, err_yaw
 
 
-def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray, sigma2: float = 0.25
-                      ) -> np.ndarray:
-    """exp(-|v_xy - v_cmd|^2 / sigma2) + 0.5 exp(-(w_z - w_cmd)^2 / sigma2), in (0, 1.5]; base-frame velocities."""
+def kernel_widths(commands: np.ndarray, sigma2: float, floor: float | None = None) -> tuple[np.ndarray, ...]:
+    """(linear, yaw) widths of the tracking kernels per env: `sigma2` everywhere, or with a `floor` in (0, 1]
+    `sigma2 * clip(|cmd|, floor, 1)^2` per part (|v_xy cmd| in m/s, |yaw cmd| in rad/s).
+
+    The shrinking width makes a miss cost the same share of the command below 1 m/s (1 rad/s): with one width,
+    standing still scores exp(-|cmd|^2 / sigma2) of the maximum, 0.78 at 0.25 m/s against 0.02 at 1 m/s, so slow
+    commands teach walking little. At 1 m/s and faster the width is `sigma2` either way.
+    """
+    count = commands.shape[0]
+    if floor is None:
+        width = np.full(count, sigma2, dtype=commands.dtype)
+        return width, width
+    lin = np.clip(np.hypot(commands[:, 0], commands[:, 1]), floor, 1.0)
+    yaw = np.clip(np.abs(commands[:, 2]), floor, 1.0)
+    return sigma2 * np.square(lin), sigma2 * np.square(yaw)
+
+
+def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray, sigma2: float = 0.25,
+                      floor: float | None = None) -> np.ndarray:
+    """exp(-|v_xy - v_cmd|^2 / s_lin) + 0.5 exp(-(w_z - w_cmd)^2 / s_yaw), in (0, 1.5]; base-frame velocities,
+    widths from `kernel_widths(commands, sigma2, floor)` (`sigma2` both without a floor)."""
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
-    return np.exp(-err_lin / sigma2) + 0.5 * np.exp(-err_yaw / sigma2)
+    if floor is None:
+        return np.exp(-err_lin / sigma2) + 0.5 * np.exp(-err_yaw / sigma2)
+    width_lin, width_yaw = kernel_widths(commands, sigma2, floor)
+    return np.exp(-err_lin / width_lin) + 0.5 * np.exp(-err_yaw / width_yaw)
 
 
 def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray:
@@ -131,17 +152,21 @@ def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray
 
 
 def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarray, ang_vel_b: np.ndarray,
-                      commands: np.ndarray, sigma2: float) -> np.ndarray:
+                      commands: np.ndarray, sigma2: float, floor: float | None = None) -> np.ndarray:
     """Efficiency of doing what was commanded: exp(-power / power_scale - tracking error / sigma2), in (0, 1].
 
-    The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2, as in `velocity_tracking`. Power alone would make standing
-    still this objective's optimum whatever the command, so the slider's energy end would stand; with the error
-    in, the energy end follows the command loosely and cheaply: it gives up speed only where a watt saved is worth
-    more than the tracking lost (log-derivatives: d error / sigma2 against d power / power_scale). A stand command
-    (all zeros) asks for standing still at the least power.
+    The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2, each over its kernel width (`sigma2` without a `floor`), as
+    in `velocity_tracking`. Power alone would make standing still this objective's optimum whatever the command,
+    so the slider's energy end would stand; with the error in, the energy end follows the command loosely and
+    cheaply: it gives up speed only where a watt saved is worth more than the tracking lost (log-derivatives:
+    d error / sigma2 against d power / power_scale). A stand command (all zeros) asks for standing still at the
+    least power.
     """
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
-    return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
+    if floor is None:
+        return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
+    width_lin, width_yaw = kernel_widths(commands, sigma2, floor)
+    return np.exp(-power / power_scale - err_lin / width_lin - err_yaw / width_yaw)
 
 
 def smoothness(action: np.ndarray, last_action: np.ndarray, scale: float) -> np.ndarray:
@@ -208,10 +233,11 @@ class Term:
 
 OBJECTIVES: dict[str, Term] = {
     "velocity_tracking": Term(
-        lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2), (0.0, 1.5)),
+        lambda c: velocity_tracking(c.lin_vel_b, c.ang_vel_b, c.commands, c.config.tracking_sigma2,
+                                    c.config.tracking_width_floor), (0.0, 1.5)),
     "energy_efficiency": Term(
         lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b, c.commands,
-                                    c.config.tracking_sigma2), (0.0, 1.0)),
+                                    c.config.tracking_sigma2, c.config.tracking_width_floor), (0.0, 1.0)),
     "smoothness": Term(lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale), (0.0, 1.0)),
 }
 
