@@ -84,7 +84,7 @@ class Session:
         if reducer.rank == 0:
             if run_dir.exists() and not run_dir.is_dir():
                 raise RunDirError(f"{run_dir}: expected a folder for the run, found a file")
-            found = holds_run(run_dir) if run_dir.exists() else []
+            found = holds_run(run_dir)  # nothing in a folder that does not exist yet
             if found and not force:
                 raise RunDirError(f"{run_dir}: already holds a run ({', '.join(found)}); use --resume {run_dir} to "
                                   f"continue it or --force to replace it")
