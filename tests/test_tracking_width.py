@@ -1,4 +1,4 @@
-"""The tracking kernels' command-scaled width (`tracking_width_floor`): the formula, the env's objectives, refusals."""
+"""The tracking objective's command-scaled kernel width (`tracking_width_floor`): formula, objectives, refusals."""
 
 import mujoco
 import numpy as np
@@ -24,7 +24,7 @@ def test_widths_shrink_with_the_command_below_one_and_stop_at_the_floor():
 
 
 @pytest.mark.parametrize("floor", [None, 0.5])
-def test_objectives_use_the_widths_of_each_envs_command(floor):
+def test_tracking_uses_the_widths_of_each_envs_command_and_energy_the_one_width(floor):
     env = make("quadruped", num_envs=3, seed=2, tracking_width_floor=floor, **EXACT)
     env.reset()
     commands = np.array([[0.25, 0.0, 0.0], [-0.5, 0.0, 0.3], [1.5, 0.2, -0.6]], np.float32)
@@ -47,8 +47,8 @@ def test_objectives_use_the_widths_of_each_envs_command(floor):
         width_yaw = 0.25 * np.array([0.5, 0.5, 0.6]) ** 2
     np.testing.assert_allclose(obj[:, 0], np.exp(-err_lin / width_lin) + 0.5 * np.exp(-err_yaw / width_yaw),
                                rtol=1e-5)
-    np.testing.assert_allclose(obj[:, 1], np.exp(-info["power"] / 100.0 - err_lin / width_lin - err_yaw / width_yaw),
-                               rtol=1e-4)
+    # The energy objective's tracking error keeps the one width: its end of the slider may give up speed.
+    np.testing.assert_allclose(obj[:, 1], np.exp(-info["power"] / 100.0 - (err_lin + err_yaw) / 0.25), rtol=1e-4)
 
 
 def test_standing_at_a_slow_command_scores_as_at_one_metre_per_second():

@@ -27,9 +27,9 @@ class TaskConfig:
 
     # Objective scales.
     tracking_sigma2: float = 0.25  # (m/s)^2 and (rad/s)^2, width of the exp() tracking kernels
-    # None: the width is tracking_sigma2 at every command. f in (0, 1]: below 1 m/s (1 rad/s) it shrinks with the
-    # command, tracking_sigma2 * max(|cmd|, f)^2, so standing scores as little at a slow command as at 1 m/s
-    # (terms.kernel_widths).
+    # None: velocity_tracking's width is tracking_sigma2 at every command. f in (0, 1]: below 1 m/s (1 rad/s) it
+    # shrinks with the command, tracking_sigma2 * max(|cmd|, f)^2, so standing scores as little at a slow command as
+    # at 1 m/s (terms.kernel_widths). energy_efficiency keeps tracking_sigma2.
     tracking_width_floor: float | None = None
     # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w - tracking error / tracking_sigma2)
     power_scale_w: float = 100.0

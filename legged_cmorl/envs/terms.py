@@ -152,21 +152,19 @@ def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray
 
 
 def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarray, ang_vel_b: np.ndarray,
-                      commands: np.ndarray, sigma2: float, floor: float | None = None) -> np.ndarray:
+                      commands: np.ndarray, sigma2: float) -> np.ndarray:
     """Efficiency of doing what was commanded: exp(-power / power_scale - tracking error / sigma2), in (0, 1].
 
-    The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2, each over its kernel width (`sigma2` without a `floor`), as
-    in `velocity_tracking`. Power alone would make standing still this objective's optimum whatever the command,
+    The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2 over one width `sigma2` at every command (the tracking
+    objective may narrow its own with the command; this one stays loose, so the slider's frugal end can give up
+    speed). Power alone would make standing still this objective's optimum whatever the command,
     so the slider's energy end would stand; with the error in, the energy end follows the command loosely and
     cheaply: it gives up speed only where a watt saved is worth more than the tracking lost (log-derivatives:
     d error / sigma2 against d power / power_scale). A stand command (all zeros) asks for standing still at the
     least power.
     """
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
-    if floor is None:
-        return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
-    width_lin, width_yaw = kernel_widths(commands, sigma2, floor)
-    return np.exp(-power / power_scale - err_lin / width_lin - err_yaw / width_yaw)
+    return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
 
 
 def smoothness(action: np.ndarray, last_action: np.ndarray, scale: float) -> np.ndarray:
@@ -237,7 +235,7 @@ OBJECTIVES: dict[str, Term] = {
                                     c.config.tracking_width_floor), (0.0, 1.5)),
     "energy_efficiency": Term(
         lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b, c.commands,
-                                    c.config.tracking_sigma2, c.config.tracking_width_floor), (0.0, 1.0)),
+                                    c.config.tracking_sigma2), (0.0, 1.0)),
     "smoothness": Term(lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale), (0.0, 1.0)),
 }
 
