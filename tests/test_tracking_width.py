@@ -18,9 +18,6 @@ def test_widths_shrink_with_the_command_below_one_and_stop_at_the_floor():
     lin, yaw = kernel_widths(commands, 0.25, 0.4)
     np.testing.assert_allclose(lin, 0.25 * np.array([0.5, 0.4, 1.0, 0.4]) ** 2)
     np.testing.assert_allclose(yaw, 0.25 * np.array([0.4, 0.8, 1.0, 0.4]) ** 2)
-    lin, yaw = kernel_widths(commands, 0.25, None)
-    np.testing.assert_array_equal(lin, np.full(4, 0.25))
-    np.testing.assert_array_equal(yaw, np.full(4, 0.25))
 
 
 @pytest.mark.parametrize("floor", [None, 0.5])

@@ -113,18 +113,14 @@ def tracking_error_sq(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np
     return err_lin, err_yaw
 
 
-def kernel_widths(commands: np.ndarray, sigma2: float, floor: float | None = None) -> tuple[np.ndarray, ...]:
-    """(linear, yaw) widths of the tracking kernels per env: `sigma2` everywhere, or with a `floor` in (0, 1]
-    `sigma2 * clip(|cmd|, floor, 1)^2` per part (|v_xy cmd| in m/s, |yaw cmd| in rad/s).
+def kernel_widths(commands: np.ndarray, sigma2: float, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """(linear, yaw) widths of the tracking kernels per env with a `floor` in (0, 1]: `sigma2 * clip(|cmd|, floor,
+    1)^2` per part (|v_xy cmd| in m/s, |yaw cmd| in rad/s).
 
     The shrinking width makes a miss cost the same share of the command below 1 m/s (1 rad/s): with one width,
     standing still scores exp(-|cmd|^2 / sigma2) of the maximum, 0.78 at 0.25 m/s against 0.02 at 1 m/s, so slow
-    commands teach walking little. At 1 m/s and faster the width is `sigma2` either way.
+    commands teach walking little. At 1 m/s and faster the width is `sigma2`.
     """
-    count = commands.shape[0]
-    if floor is None:
-        width = np.full(count, sigma2, dtype=commands.dtype)
-        return width, width
     lin = np.clip(np.hypot(commands[:, 0], commands[:, 1]), floor, 1.0)
     yaw = np.clip(np.abs(commands[:, 2]), floor, 1.0)
     return sigma2 * np.square(lin), sigma2 * np.square(yaw)
@@ -132,8 +128,8 @@ def kernel_widths(commands: np.ndarray, sigma2: float, floor: float | None = Non
 
 def velocity_tracking(lin_vel_b: np.ndarray, ang_vel_b: np.ndarray, commands: np.ndarray, sigma2: float = 0.25,
                       floor: float | None = None) -> np.ndarray:
-    """exp(-|v_xy - v_cmd|^2 / s_lin) + 0.5 exp(-(w_z - w_cmd)^2 / s_yaw), in (0, 1.5]; base-frame velocities,
-    widths from `kernel_widths(commands, sigma2, floor)` (`sigma2` both without a floor)."""
+    """exp(-|v_xy - v_cmd|^2 / s_lin) + 0.5 exp(-(w_z - w_cmd)^2 / s_yaw), in (0, 1.5]; base-frame velocities.
+    Without a floor both widths are `sigma2`; with one, `kernel_widths(commands, sigma2, floor)`."""
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
     if floor is None:
         return np.exp(-err_lin / sigma2) + 0.5 * np.exp(-err_yaw / sigma2)
@@ -157,11 +153,10 @@ def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarr
 
     The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2 over one width `sigma2` at every command (the tracking
     objective may narrow its own with the command; this one stays loose, so the slider's frugal end can give up
-    speed). Power alone would make standing still this objective's optimum whatever the command,
-    so the slider's energy end would stand; with the error in, the energy end follows the command loosely and
-    cheaply: it gives up speed only where a watt saved is worth more than the tracking lost (log-derivatives:
-    d error / sigma2 against d power / power_scale). A stand command (all zeros) asks for standing still at the
-    least power.
+    speed). Power alone would make standing still this objective's optimum whatever the command, so the slider's
+    energy end would stand; with the error in, the energy end follows the command loosely and cheaply: it gives up
+    speed only where a watt saved is worth more than the tracking lost (log-derivatives: d error / sigma2 against
+    d power / power_scale). A stand command (all zeros) asks for standing still at the least power.
     """
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
     return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
