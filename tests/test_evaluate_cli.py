@@ -302,3 +302,23 @@ def test_without_run_dir_the_shipped_policy_is_scored_into_a_user_folder(tmp_pat
     assert cli_main(["eval", str(shipped_policy_dir("quadruped")), "--task", "biped", *short]) == 2
     assert "--task picks a shipped policy" in capsys.readouterr().err
     assert digest() == before
+
+
+def test_push_interval_sets_the_randomized_tracking_pushes(run_dir: Path, tmp_path: Path, capsys) -> None:
+    from legged_cmorl.evaluate.tracking import TrackingConfig
+
+    base = [*FAST, *COMMANDS, "--grid", "2", "--randomize", "--robots", "1"]
+    assert cli_main(["eval", str(run_dir), *base, "--push-interval", "100", "--out", str(tmp_path / "calm")]) == 0
+    assert cli_main(["eval", str(run_dir), *base, "--out", str(tmp_path / "pushed")]) == 0
+    calm = json.loads((tmp_path / "calm" / "tracking_randomized.json").read_text())
+    pushed = json.loads((tmp_path / "pushed" / "tracking_randomized.json").read_text())
+    assert calm["config"]["push_interval_s"] == 100.0
+    assert pushed["config"]["push_interval_s"] == TrackingConfig.push_interval_s
+    # the same draws (same seed) with and without pushes: only the pushes differ, and they move the robots
+    assert calm["commands"] == pushed["commands"] and calm["points"] != pushed["points"]
+    capsys.readouterr()
+    assert cli_main(["eval", str(run_dir), *FAST, "--push-interval", "3", "--out", str(tmp_path / "x")]) == 2
+    assert "add --randomize" in capsys.readouterr().err
+    for value in ("0", "-1", "nan"):
+        with pytest.raises(SystemExit):
+            cli_main(["eval", str(run_dir), *base, "--push-interval", value])

@@ -18,7 +18,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from legged_cmorl.argtypes import int_in_range, seed
+from legged_cmorl.argtypes import int_in_range, positive_float, seed
 from legged_cmorl.checkpoint import CheckpointError
 
 
@@ -41,7 +41,7 @@ def _point(text: str) -> list[float]:
 
 # Flags that set the legged tasks' commands, randomisation or tracking evaluation: refused for MO-Gymnasium runs.
 LEGGED_ONLY = {"command": "--command", "stand_share": "--stand-share", "domain_randomization": "--domain-randomization",
-               "randomize": "--randomize", "robots": "--robots"}
+               "randomize": "--randomize", "robots": "--robots", "push_interval": "--push-interval"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,6 +78,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int_in_range(1), default=None,
                         help="robots per (preference, command) of the tracking evaluation (default 1, exact without "
                              "randomisation; 8 with --randomize)")
+    parser.add_argument("--push-interval", type=positive_float, default=None, metavar="S",
+                        help="with --randomize: seconds between the pushes of the randomised tracking evaluation "
+                             "(default: its own, written to tracking_randomized.json; longer than its episode: "
+                             "no pushes)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default RUN_DIR/eval; for a shipped policy runs/shipped-<task>/eval)")
     parser.add_argument("--json", action="store_true", help="print the front.json document instead of a table")
@@ -129,6 +133,8 @@ def main(args: argparse.Namespace) -> int:
                 raise ValueError(f"{', '.join(given)}: for the legged tasks only ({subject.task} has no commands)")
         elif args.ref_point is not None:
             raise ValueError("--ref-point: for MO-Gymnasium tasks only (legged tasks use fixed per-step bounds)")
+        if args.push_interval is not None and not args.randomize:
+            raise ValueError("--push-interval: sets the pushes of the randomised tracking evaluation; add --randomize")
         commands = None
         episodes = args.episodes
         if args.command:
@@ -149,8 +155,9 @@ def main(args: argparse.Namespace) -> int:
         paths = write_outputs(report, out_dir)
         tracking = [] if mo else [("tracking", TrackingConfig(robots=args.robots or 1, seed=args.seed))]
         if args.randomize:
+            pushes = {} if args.push_interval is None else {"push_interval_s": args.push_interval}
             tracking.append(("tracking_randomized",
-                             TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True)))
+                             TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True, **pushes)))
         summaries = []
         for stem, tracking_config in tracking:
             doc = evaluate_tracking_grid(subject, grid=args.grid, config=tracking_config)
