@@ -307,7 +307,7 @@ def test_without_run_dir_the_shipped_policy_is_scored_into_a_user_folder(tmp_pat
 def test_push_interval_sets_the_randomized_tracking_pushes(run_dir: Path, tmp_path: Path, capsys) -> None:
     from legged_cmorl.evaluate.tracking import TrackingConfig
 
-    base = [*FAST, *COMMANDS, "--grid", "2", "--randomize", "--robots", "1"]
+    base = ["--grid", "2", "--horizon", "1.0", *COMMANDS, "--randomize", "--robots", "1"]
     assert cli_main(["eval", str(run_dir), *base, "--push-interval", "100", "--out", str(tmp_path / "calm")]) == 0
     assert cli_main(["eval", str(run_dir), *base, "--out", str(tmp_path / "pushed")]) == 0
     calm = json.loads((tmp_path / "calm" / "tracking_randomized.json").read_text())
@@ -320,5 +320,6 @@ def test_push_interval_sets_the_randomized_tracking_pushes(run_dir: Path, tmp_pa
     assert cli_main(["eval", str(run_dir), *FAST, "--push-interval", "3", "--out", str(tmp_path / "x")]) == 2
     assert "add --randomize" in capsys.readouterr().err
     for value in ("0", "-1", "nan"):
-        with pytest.raises(SystemExit):
+        with pytest.raises(SystemExit) as exc:
             cli_main(["eval", str(run_dir), *base, "--push-interval", value])
+        assert exc.value.code == 2 and "--push-interval" in capsys.readouterr().err
