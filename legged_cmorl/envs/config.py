@@ -33,6 +33,10 @@ class TaskConfig:
     tracking_width_floor: float | None = None
     # W; energy_efficiency = exp(-sum|tau qdot| / power_scale_w - tracking error / tracking_sigma2)
     power_scale_w: float = 100.0
+    # None: energy_efficiency charges power, P / power_scale_w. f > 0 (m/s): it charges power per unit of achieved
+    # planar speed, P / (power_scale_w * max(|v_xy|, f)) with power_scale_w in W per m/s, a cost of transport: walking
+    # slower than commanded then pays only where it saves more power than distance (terms.energy_efficiency).
+    cot_speed_floor: float | None = None
     smoothness_scale: float = 0.1  # smoothness = exp(-mean (a - a_prev)^2 / smoothness_scale)
 
     # Commands (None: the task's own ranges, `envs.tasks.CommandRanges`).
@@ -155,6 +159,8 @@ def _coerce(key: str, value: Any) -> Any:
             raise ValueError(f"objectives: expected distinct names, got {list(value)}")
     if key == "tracking_width_floor" and value is not None and not 0.0 < value <= 1.0:
         raise ValueError(f"tracking_width_floor: expected a command size in (0, 1] (None: off), got {value!r}")
+    if key == "cot_speed_floor" and value is not None and not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"cot_speed_floor: expected a speed > 0 in m/s (None: off), got {value!r}")
     if key == "cadence_span" and not 0.0 <= value < 1.0:
         raise ValueError(f"cadence_span: expected a share in [0, 1) (0: off), got {value!r}")
     if key == "swing_fade" and value is not None and not 0 <= value[0] < value[1]:

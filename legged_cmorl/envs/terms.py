@@ -148,7 +148,7 @@ def joint_power(actuator_force: np.ndarray, joint_vel: np.ndarray) -> np.ndarray
 
 
 def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarray, ang_vel_b: np.ndarray,
-                      commands: np.ndarray, sigma2: float) -> np.ndarray:
+                      commands: np.ndarray, sigma2: float, speed_floor: float | None = None) -> np.ndarray:
     """Efficiency of doing what was commanded: exp(-power / power_scale - tracking error / sigma2), in (0, 1].
 
     The error is |v_xy - v_cmd|^2 + (w_z - w_cmd)^2 over one width `sigma2` at every command (the tracking
@@ -157,8 +157,13 @@ def energy_efficiency(power: np.ndarray, power_scale: float, lin_vel_b: np.ndarr
     energy end would stand; with the error in, the energy end follows the command loosely and cheaply: it gives up
     speed only where a watt saved is worth more than the tracking lost (log-derivatives: d error / sigma2 against
     d power / power_scale). A stand command (all zeros) asks for standing still at the least power.
+
+    With a `speed_floor` the charge is power per unit of speed, power / (power_scale max(|v_xy|, speed_floor)), a
+    cost of transport: on a gait whose power falls more slowly than its speed, walking slower no longer pays.
     """
     err_lin, err_yaw = tracking_error_sq(lin_vel_b, ang_vel_b, commands)
+    if speed_floor is not None:
+        power_scale = power_scale * np.maximum(np.linalg.norm(lin_vel_b[:, :2], axis=1), speed_floor)
     return np.exp(-power / power_scale - (err_lin + err_yaw) / sigma2)
 
 
@@ -230,7 +235,7 @@ OBJECTIVES: dict[str, Term] = {
                                     c.config.tracking_width_floor), (0.0, 1.5)),
     "energy_efficiency": Term(
         lambda c: energy_efficiency(c.power, c.config.power_scale_w, c.lin_vel_b, c.ang_vel_b, c.commands,
-                                    c.config.tracking_sigma2), (0.0, 1.0)),
+                                    c.config.tracking_sigma2, c.config.cot_speed_floor), (0.0, 1.0)),
     "smoothness": Term(lambda c: smoothness(c.action, c.last_action, c.config.smoothness_scale), (0.0, 1.0)),
 }
 
