@@ -323,3 +323,28 @@ def test_push_interval_sets_the_randomized_tracking_pushes(run_dir: Path, tmp_pa
         with pytest.raises(SystemExit) as exc:
             cli_main(["eval", str(run_dir), *base, "--push-interval", value])
         assert exc.value.code == 2 and "--push-interval" in capsys.readouterr().err
+
+
+def test_draw_range_flags_set_the_randomized_tracking_draws(run_dir: Path, tmp_path: Path, capsys) -> None:
+    base = ["--grid", "2", "--horizon", "1.0", *COMMANDS, "--randomize", "--robots", "2"]
+    fixed = ["--friction", "1,1", "--link-mass-scale", "1,1", "--base-mass-add", "0,0"]
+    assert cli_main(["eval", str(run_dir), *base, *fixed, "--out", str(tmp_path / "fixed")]) == 0
+    assert cli_main(["eval", str(run_dir), *base, "--out", str(tmp_path / "drawn")]) == 0
+    fixed_doc = json.loads((tmp_path / "fixed" / "tracking_randomized.json").read_text())
+    drawn_doc = json.loads((tmp_path / "drawn" / "tracking_randomized.json").read_text())
+    assert fixed_doc["config"]["friction_range"] == [1.0, 1.0]
+    assert fixed_doc["config"]["link_mass_scale"] == [1.0, 1.0]
+    assert fixed_doc["config"]["base_mass_add_kg"] == [0.0, 0.0]
+    assert drawn_doc["config"]["friction_range"] is None  # the task's own ranges
+    # Same seed, same pushes and reset noise: only the model draws differ, and they change how the robots move.
+    assert fixed_doc["commands"] == drawn_doc["commands"] and fixed_doc["points"] != drawn_doc["points"]
+    capsys.readouterr()
+    assert cli_main(["eval", str(run_dir), *FAST, "--friction", "0.5,1", "--out", str(tmp_path / "x")]) == 2
+    assert "--friction: set the randomised tracking evaluation; add --randomize" in capsys.readouterr().err
+    # a range the task refuses (friction must be positive) is refused before anything is written
+    assert cli_main(["eval", str(run_dir), *base, "--friction=-1,1", "--out", str(tmp_path / "neg")]) == 2
+    assert "friction_range" in capsys.readouterr().err and not (tmp_path / "neg").exists()
+    for flag, value in (("--friction", "1"), ("--link-mass-scale", "1.1,0.9"), ("--base-mass-add", "nan,1")):
+        with pytest.raises(SystemExit) as exc:
+            cli_main(["eval", str(run_dir), *base, flag, value])
+        assert exc.value.code == 2 and flag in capsys.readouterr().err

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -32,6 +33,16 @@ def _command(text: str) -> list[float]:
     return values
 
 
+def _range(text: str) -> tuple[float, float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 2 or not all(math.isfinite(v) for v in values) or values[0] > values[1]:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH (two finite numbers, LOW <= HIGH), got {text!r}")
+    return values[0], values[1]
+
+
 def _point(text: str) -> list[float]:
     try:
         return [float(x) for x in text.split(",")]
@@ -41,7 +52,11 @@ def _point(text: str) -> list[float]:
 
 # Flags that set the legged tasks' commands, randomisation or tracking evaluation: refused for MO-Gymnasium runs.
 LEGGED_ONLY = {"command": "--command", "stand_share": "--stand-share", "domain_randomization": "--domain-randomization",
-               "randomize": "--randomize", "robots": "--robots", "push_interval": "--push-interval"}
+               "randomize": "--randomize", "robots": "--robots", "push_interval": "--push-interval",
+               "friction": "--friction", "link_mass_scale": "--link-mass-scale", "base_mass_add": "--base-mass-add"}
+# The randomised tracking evaluation's settings: each needs --randomize. Flag attribute -> TrackingConfig field.
+RANDOMIZED_TRACKING = {"push_interval": "push_interval_s", "friction": "friction_range",
+                       "link_mass_scale": "link_mass_scale", "base_mass_add": "base_mass_add_kg"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -82,6 +97,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --randomize: seconds between the pushes of the randomised tracking evaluation "
                              "(default: its own, written to tracking_randomized.json; longer than its episode: "
                              "no pushes)")
+    parser.add_argument("--friction", type=_range, default=None, metavar="LOW,HIGH",
+                        help="with --randomize: the foot friction coefficient's draw range (default: the task's)")
+    parser.add_argument("--link-mass-scale", type=_range, default=None, metavar="LOW,HIGH",
+                        help="with --randomize: the draw range of every link's mass and inertia scale (default: "
+                             "the task's)")
+    parser.add_argument("--base-mass-add", type=_range, default=None, metavar="LOW,HIGH",
+                        help="with --randomize: the draw range of the kg added to the base (default: the task's)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default RUN_DIR/eval; for a shipped policy runs/shipped-<task>/eval)")
     parser.add_argument("--json", action="store_true", help="print the front.json document instead of a table")
@@ -133,8 +155,13 @@ def main(args: argparse.Namespace) -> int:
                 raise ValueError(f"{', '.join(given)}: for the legged tasks only ({subject.task} has no commands)")
         elif args.ref_point is not None:
             raise ValueError("--ref-point: for MO-Gymnasium tasks only (legged tasks use fixed per-step bounds)")
-        if args.push_interval is not None and not args.randomize:
-            raise ValueError("--push-interval: sets the pushes of the randomised tracking evaluation; add --randomize")
+        randomized = {field: getattr(args, key) for key, field in RANDOMIZED_TRACKING.items()
+                      if getattr(args, key) is not None}
+        if randomized and not args.randomize:
+            flags = ", ".join(LEGGED_ONLY[key] for key in RANDOMIZED_TRACKING if getattr(args, key) is not None)
+            raise ValueError(f"{flags}: set the randomised tracking evaluation; add --randomize")
+        if randomized and not mo:  # a value the task refuses stops here, before anything is evaluated or written
+            subject.make_env(num_envs=1, seed=args.seed, randomize=True, **randomized)
         commands = None
         episodes = args.episodes
         if args.command:
@@ -155,9 +182,8 @@ def main(args: argparse.Namespace) -> int:
         paths = write_outputs(report, out_dir)
         tracking = [] if mo else [("tracking", TrackingConfig(robots=args.robots or 1, seed=args.seed))]
         if args.randomize:
-            pushes = {} if args.push_interval is None else {"push_interval_s": args.push_interval}
             tracking.append(("tracking_randomized",
-                             TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True, **pushes)))
+                             TrackingConfig(robots=args.robots or 8, seed=args.seed, randomize=True, **randomized)))
         summaries = []
         for stem, tracking_config in tracking:
             doc = evaluate_tracking_grid(subject, grid=args.grid, config=tracking_config)

@@ -18,7 +18,8 @@ velocity and power means, and the fall is counted. A robot that falls before the
 velocity; its row then holds NaN, so a summary built on it can never pass.
 
 With `randomize=True` the task's domain randomisation is on and every robot gets a push every `push_interval_s`
-(the task's pushes come every 8 s, longer than an evaluation episode).
+(the task's pushes come every 8 s, longer than an evaluation episode); `friction_range`, `link_mass_scale` and
+`base_mass_add_kg` replace the task's draw ranges of the same names where set.
 """
 
 from __future__ import annotations
@@ -43,6 +44,10 @@ class TrackingConfig:
     seed: int = 0
     randomize: bool = False
     push_interval_s: float = 2.5  # with randomize: a push every this many seconds
+    # with randomize: the draw ranges (TaskConfig's fields of these names); None: the task's own
+    friction_range: tuple[float, float] | None = None
+    link_mass_scale: tuple[float, float] | None = None
+    base_mass_add_kg: tuple[float, float] | None = None
     max_envs: int = 1024
     # s a foot must be off the ground before a touchdown counts as a step (the trot's swing lasts 0.25 s)
     min_air_s: float = 0.06
@@ -55,10 +60,21 @@ class TrackingConfig:
             raise ValueError(f"robots: expected an integer >= 1, got {self.robots!r}")
         if not (np.isfinite(self.push_interval_s) and self.push_interval_s > 0):
             raise ValueError(f"push_interval_s: expected a positive number, got {self.push_interval_s!r}")
+        for name, value in self.draw_ranges().items():
+            if not self.randomize:
+                raise ValueError(f"{name}: a draw range of the randomised evaluation; expected randomize=True")
+            if len(value) != 2 or not all(np.isfinite(v) for v in value) or value[0] > value[1]:
+                raise ValueError(f"{name}: expected a finite [low, high] with low <= high, got {list(value)}")
         if not isinstance(self.max_envs, (int, np.integer)) or self.max_envs < 1:
             raise ValueError(f"max_envs: expected an integer >= 1, got {self.max_envs!r}")
         if not (np.isfinite(self.min_air_s) and self.min_air_s >= 0):
             raise ValueError(f"min_air_s: expected a number of seconds >= 0, got {self.min_air_s!r}")
+
+    def draw_ranges(self) -> dict[str, tuple[float, float]]:
+        """The draw ranges that replace the task's, by TaskConfig field name."""
+        ranges = {"friction_range": self.friction_range, "link_mass_scale": self.link_mass_scale,
+                  "base_mass_add_kg": self.base_mass_add_kg}
+        return {name: (float(v[0]), float(v[1])) for name, v in ranges.items() if v is not None}
 
 
 def tracking_commands(lin_vel_x: tuple[float, float], lin_vel_y: tuple[float, float],
@@ -112,6 +128,7 @@ def evaluate_tracking(policy: PreferencePolicy, make_env: Callable[..., Any], pr
     overrides: dict[str, Any] = {"resample_commands": False, "randomize": bool(config.randomize)}
     if config.randomize:
         overrides["push_interval_s"] = float(config.push_interval_s)
+        overrides.update(config.draw_ranges())
     probe = make_env(num_envs=1, seed=config.seed, **overrides)
     rows = task_tracking_commands(probe)
     if preferences.ndim != 2 or preferences.shape[1] != probe.num_objectives:
