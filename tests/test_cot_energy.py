@@ -1,8 +1,8 @@
 """The energy objective charged per unit of speed (`cot_speed_floor`): formula, its purpose, refusals."""
 
-import mujoco
 import numpy as np
 import pytest
+from state_reference import base_frame_twist
 
 from legged_cmorl.envs import make
 from legged_cmorl.envs.terms import energy_efficiency
@@ -19,12 +19,8 @@ def test_energy_is_recomputed_from_the_state_the_step_ended_in(floor):
     rng = np.random.default_rng(1)
     for _ in range(6):
         _, obj, _, _, _, info = env.step(rng.normal(0, 0.4, (3, 12)).astype(np.float32))
-    lin_b = np.empty((3, 3))
-    for i in range(3):
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, env.qpos[i, 3:7])
-        lin_b[i] = rot.reshape(3, 3).T @ env.qvel[i, 0:3]
-    err = np.sum((lin_b[:, :2] - commands[:, :2]) ** 2, axis=1) + (env.qvel[:, 5] - commands[:, 2]) ** 2
+    lin_b, yaw_rate = base_frame_twist(env)  # from the state the env ended in
+    err = np.sum((lin_b[:, :2] - commands[:, :2]) ** 2, axis=1) + (yaw_rate - commands[:, 2]) ** 2
     speed = np.hypot(lin_b[:, 0], lin_b[:, 1])
     scale = 100.0 if floor is None else 100.0 * np.maximum(speed, floor)
     np.testing.assert_allclose(obj[:, 1], np.exp(-info["power"] / scale - err / 0.25), rtol=1e-4)

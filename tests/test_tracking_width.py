@@ -1,8 +1,8 @@
 """The tracking objective's command-scaled kernel width (`tracking_width_floor`): formula, objectives, refusals."""
 
-import mujoco
 import numpy as np
 import pytest
+from state_reference import base_frame_twist
 
 from legged_cmorl.envs import make
 from legged_cmorl.envs.terms import kernel_widths
@@ -30,13 +30,9 @@ def test_tracking_uses_the_widths_of_each_envs_command_and_energy_the_one_width(
     for _ in range(4):
         _, obj, _, _, _, info = env.step(rng.normal(0, 0.3, (3, 12)).astype(np.float32))
     # Recomputed from the state the env ended in (the objectives are of the step's last state).
-    lin_b = np.empty((3, 3))
-    for i in range(3):
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, env.qpos[i, 3:7])
-        lin_b[i] = rot.reshape(3, 3).T @ env.qvel[i, 0:3]
+    lin_b, yaw_rate = base_frame_twist(env)
     err_lin = np.sum((lin_b[:, :2] - commands[:, :2]) ** 2, axis=1)
-    err_yaw = (env.qvel[:, 5] - commands[:, 2]) ** 2  # MuJoCo's free-joint angular velocity is in the body frame
+    err_yaw = (yaw_rate - commands[:, 2]) ** 2
     if floor is None:
         width_lin = width_yaw = np.full(3, 0.25)
     else:
