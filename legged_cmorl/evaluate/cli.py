@@ -33,21 +33,18 @@ def _command(text: str) -> list[float]:
     return values
 
 
-def _range(text: str) -> tuple[float, float]:
-    try:
-        values = [float(x) for x in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 2 or not all(math.isfinite(v) for v in values) or values[0] > values[1]:
-        raise argparse.ArgumentTypeError(f"expected LOW,HIGH (two finite numbers, LOW <= HIGH), got {text!r}")
-    return values[0], values[1]
-
-
 def _point(text: str) -> list[float]:
     try:
         return [float(x) for x in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _range(text: str) -> tuple[float, float]:
+    values = _point(text)
+    if len(values) != 2 or not all(math.isfinite(v) for v in values) or values[0] > values[1]:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH (two finite numbers, LOW <= HIGH), got {text!r}")
+    return values[0], values[1]
 
 
 # Flags that set the legged tasks' commands, randomisation or tracking evaluation: refused for MO-Gymnasium runs.
@@ -155,12 +152,12 @@ def main(args: argparse.Namespace) -> int:
                 raise ValueError(f"{', '.join(given)}: for the legged tasks only ({subject.task} has no commands)")
         elif args.ref_point is not None:
             raise ValueError("--ref-point: for MO-Gymnasium tasks only (legged tasks use fixed per-step bounds)")
-        randomized = {field: getattr(args, key) for key, field in RANDOMIZED_TRACKING.items()
-                      if getattr(args, key) is not None}
-        if randomized and not args.randomize:
-            flags = ", ".join(LEGGED_ONLY[key] for key in RANDOMIZED_TRACKING if getattr(args, key) is not None)
+        randomized_keys = [key for key in RANDOMIZED_TRACKING if getattr(args, key) is not None]
+        randomized = {RANDOMIZED_TRACKING[key]: getattr(args, key) for key in randomized_keys}
+        if randomized_keys and not args.randomize:
+            flags = ", ".join(LEGGED_ONLY[key] for key in randomized_keys)
             raise ValueError(f"{flags}: set the randomised tracking evaluation; add --randomize")
-        if randomized and not mo:  # a value the task refuses stops here, before anything is evaluated or written
+        if randomized_keys:  # a value the task refuses stops here, before anything is evaluated or written
             subject.make_env(num_envs=1, seed=args.seed, randomize=True, **randomized)
         commands = None
         episodes = args.episodes

@@ -60,11 +60,10 @@ class TrackingConfig:
             raise ValueError(f"robots: expected an integer >= 1, got {self.robots!r}")
         if not (np.isfinite(self.push_interval_s) and self.push_interval_s > 0):
             raise ValueError(f"push_interval_s: expected a positive number, got {self.push_interval_s!r}")
-        for name, value in self.draw_ranges().items():
+        # The ranges' values are the task's to check (TaskConfig refuses them when the env is made).
+        for name in self.draw_ranges():
             if not self.randomize:
                 raise ValueError(f"{name}: a draw range of the randomised evaluation; expected randomize=True")
-            if len(value) != 2 or not all(np.isfinite(v) for v in value) or value[0] > value[1]:
-                raise ValueError(f"{name}: expected a finite [low, high] with low <= high, got {list(value)}")
         if not isinstance(self.max_envs, (int, np.integer)) or self.max_envs < 1:
             raise ValueError(f"max_envs: expected an integer >= 1, got {self.max_envs!r}")
         if not (np.isfinite(self.min_air_s) and self.min_air_s >= 0):
