@@ -188,6 +188,74 @@ def test_mirror_augmentation_fits_the_symmetrised_target():
     assert (fits[False] - targets).square().mean() < 0.02 * spread  # the control: without it, the plain target
 
 
+_OBS_MIRROR = SignedPermutation((1, 0, 2, 3, 5, 4), (1.0, 1.0, -1.0, 1.0, -1.0, -1.0))
+_ACT_MIRROR = SignedPermutation((1, 0, 2), (1.0, 1.0, -1.0))
+
+
+def _mirrored_updater(mirror_steps: bool) -> tuple[torch.nn.Module, ComogaUpdater]:
+    torch.manual_seed(0)
+    actor = build_actor(6, 2, 3, NetworkConfig(actor_hidden=[32, 32], init_std=0.5))
+    with torch.no_grad():
+        actor.mean_net[-1].weight.normal_(0.0, 0.3)
+    config = ComogaConfig(num_groups=1, mirror_augmentation=True, mirror_steps=mirror_steps)
+    updater = ComogaUpdater(actor, build_critic(6, 2, 1, NetworkConfig(critic_hidden=[16])), config,
+                            np.full(1, 0.5, np.float32), torch.Generator().manual_seed(0),
+                            mirror=Mirror(_OBS_MIRROR, _ACT_MIRROR))
+    return actor, updater
+
+
+def test_a_mirrored_groups_gradient_is_the_mean_of_the_samples_and_their_images():
+    """Reference: the gradient on the collected samples and, separately, on their hand-reflected copies (M s, M a)
+    under the same advantages; the mirrored group's gradient is their mean, for objectives and costs alike."""
+    actor, updater = _mirrored_updater(mirror_steps=True)
+    group = _group(actor, torch.Generator().manual_seed(3))
+    image = GroupData(preference=group.preference, obs=_OBS_MIRROR(group.obs),
+                      obs_n=actor.normalize(_OBS_MIRROR(group.obs)), actions=_ACT_MIRROR(group.actions),
+                      obj_adv=group.obj_adv, cost_adv=group.cost_adv, mean_costs=group.mean_costs,
+                      cost_value=group.cost_value, mean_objectives=group.mean_objectives)
+    both = updater.mirrored_group(group)
+    assert both.count == 2 * group.count and torch.equal(both.index, torch.arange(2 * group.count))
+    for mirrored, collected, reflected in zip(updater.policy_gradients(both), updater.policy_gradients(group),
+                                              updater.policy_gradients(image)):
+        reference = 0.5 * (collected + reflected)
+        assert (mirrored - reference).norm() < 1e-5 * reference.norm()  # float32 sums in another order
+    assert (updater.policy_gradients(image)[0] - updater.policy_gradients(group)[0]).norm() > 0.1 * float(
+        updater.policy_gradients(group)[0].norm())  # the images add something: the network is not symmetric
+
+
+def _rollout(actor: torch.nn.Module, steps: int = 6, envs: int = 16):
+    from legged_cmorl.algo.storage import Rollout
+
+    gen = torch.Generator().manual_seed(11)
+    obs = torch.randn(steps + 1, envs, 6, generator=gen)
+    w = torch.tensor([1.0, 0.0]).expand(envs, -1)
+    with torch.no_grad():
+        dist = actor.distribution(obs[:steps].reshape(-1, 6), w.repeat(steps, 1))
+        actions = dist.sample()
+        log_probs = dist.log_prob(actions).sum(-1)
+    return Rollout(obs=obs, final_obs=obs[1:].clone(), actions=actions.reshape(steps, envs, 3),
+                   log_probs=log_probs.reshape(steps, envs), objectives=torch.rand(steps, envs, 2, generator=gen),
+                   costs=0.2 * torch.rand(steps, envs, 1, generator=gen),
+                   terminated=torch.zeros(steps, envs, dtype=torch.bool),
+                   truncated=torch.zeros(steps, envs, dtype=torch.bool), preferences=w.clone())
+
+
+def test_mirror_steps_give_the_fit_a_target_on_the_images_that_one_step_meets_exactly():
+    """One group: with `mirror_steps` the universal policy becomes theta_old + the group's step, which is by
+    construction its target on the collected states and on their images (KL 0 on both); the image targets of the
+    plain mirror fit, M t(s), are not met by any step of this asymmetric network."""
+    kl = {}
+    for mirror_steps in (True, False):
+        actor, updater = _mirrored_updater(mirror_steps)
+        rollout = _rollout(actor)
+        result = updater.update(rollout, torch.tensor([[1.0, 0.0]]), [slice(0, 16)])
+        m = result.metrics
+        assert m["kl_old_new"] > 1e-3  # the policy moved
+        kl[mirror_steps] = (m["distill_kl_after"], m["distill_mirror_kl_after"])
+    assert max(kl[True]) < 1e-9, kl
+    assert kl[False][1] > 1e-3, kl
+
+
 def test_mirror_augmentation_is_refused_for_an_env_without_a_mirror():
     from analytic_env import AnalyticEnv
 
@@ -198,6 +266,11 @@ def test_mirror_augmentation_is_refused_for_an_env_without_a_mirror():
     apply_overrides(config, ["run.task=analytic", "run.num_envs=8", "comoga.num_groups=2",
                              "comoga.mirror_augmentation=true"])
     with pytest.raises(ValueError, match="mirror_augmentation: this env has no left/right mirror map"):
+        Trainer(config, AnalyticEnv(8))
+    config = TrainConfig()
+    apply_overrides(config, ["run.task=analytic", "run.num_envs=8", "comoga.num_groups=2",
+                             "comoga.mirror_steps=true"])
+    with pytest.raises(ValueError, match="comoga.mirror_steps: needs comoga.mirror_augmentation=true"):
         Trainer(config, AnalyticEnv(8))
 
 

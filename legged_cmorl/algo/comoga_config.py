@@ -81,6 +81,10 @@ class ComogaConfig:
     # also fit each state's left/right mirror image to the mirror image of its target action (`envs.mirror`;
     # needs an env with a `mirror` map): the universal policy learns one gait and its reflection from each sample
     mirror_augmentation: bool = False
+    # compute each group's step on its samples and their mirror images (same advantages), as rsl_rl's symmetry
+    # augmentation does for PPO: the step then moves pi(M s) by M times the move of pi(s), to first order, so the
+    # mean step the distillation starts from already fits the reflected states (needs mirror_augmentation)
+    mirror_steps: bool = False
     # critics: MSE to GAE returns, each head's loss divided by its return variance (keeps objective scales apart)
     critic_epochs: int = 5
     critic_minibatches: int = 4

@@ -21,6 +21,8 @@ Choices the paper leaves open, made here **[ours]**:
   `fisher_fraction` of the group's states (TRPO-style subsampling); gradients use every state.
 - With `mirror_augmentation`, the distillation also fits each state's left/right mirror image to the mirror image
   of its target action (`legged_cmorl.envs.mirror`), after the group steps, which use the collected states only.
+  With `mirror_steps` as well, each group's step is computed on its samples and their images (`mirrored_group`),
+  and the fit takes the stepped policy on the images as their targets.
 
 Every batch statistic goes through a `algo.reduce.Reducer`, and every random subset (the Fisher's states, the
 minibatches) is drawn over *global* sample indices, so data-parallel ranks that each hold a block of the envs compute
@@ -385,7 +387,8 @@ class ComogaUpdater:
         return out
 
     def distill(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]],
-                steps: list[torch.Tensor] | None = None) -> dict[str, float]:
+                steps: list[torch.Tensor] | None = None,
+                reflected_targets: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> dict[str, float]:
         """Minimise sum_p E_s KL(target_p || pi_theta(. | s, w_p)) with Adam.
 
         With `distill_init="mean_step"` (the default, **[ours]**) the fit starts at theta_old plus the mean of the P
@@ -398,7 +401,7 @@ class ComogaUpdater:
         c = self.config
         collected = sum(g.obs_n.shape[0] for g in groups)
         if self.mirror is not None:
-            groups, targets = self.with_reflections(groups, targets)
+            groups, targets = self.with_reflections(groups, targets, reflected_targets)
         obs_n = torch.cat([g.obs_n for g in groups])
         w = torch.cat([g.preference.expand(g.obs_n.shape[0], -1) for g in groups])
         with torch.no_grad():
@@ -433,9 +436,9 @@ class ComogaUpdater:
         # Groups that share one preference have nothing to reconcile: the mean step is the fit (in the quadratic
         # model), and Adam would only add its own noise.
         prefs = torch.stack([g.preference for g in groups])
-        # (Not so for reflected states: the mean step does not fit them.)
+        # (Not so for reflected states, unless the steps were computed on them too.)
         one_preference = (bool(steps) and whole_step and bool(torch.all(prefs == prefs[0]))
-                          and self.mirror is None)
+                          and (self.mirror is None or reflected_targets is not None))
         for _ in range(0 if one_preference else c.distill_epochs):
             perm = torch.randperm(total, generator=self.generator)
             for chosen in perm.chunk(c.distill_minibatches):
@@ -460,19 +463,38 @@ class ComogaUpdater:
         return out
 
     @torch.no_grad()
-    def with_reflections(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]]
+    def with_reflections(self, groups: list[GroupData], targets: list[tuple[torch.Tensor, torch.Tensor]],
+                         reflected_targets: list[tuple[torch.Tensor, torch.Tensor]] | None = None
                          ) -> tuple[list[GroupData], list[tuple[torch.Tensor, torch.Tensor]]]:
         """The groups and targets followed by their left/right mirror images (`envs.mirror`): the reflected state
-        of each sample, with the reflected target action, so the fit makes pi(M s) = M pi(s) as well."""
+        of each sample, with the reflected target action, so the fit makes pi(M s) = M pi(s) as well. A step
+        computed on the reflected states too (`mirror_steps`) brings its own targets there (`reflected_targets`)."""
         mirror = self.mirror
         assert mirror is not None
         reflected = []
         for g in groups:
             obs = mirror.obs(g.obs)
             reflected.append(replace(g, obs=obs, obs_n=self.actor.normalize(obs)))
-        perm = list(mirror.action.index)
-        reflected_targets = [(mirror.action(mean), log_std[..., perm]) for mean, log_std in targets]
+        if reflected_targets is None:
+            perm = list(mirror.action.index)
+            reflected_targets = [(mirror.action(mean), log_std[..., perm]) for mean, log_std in targets]
         return groups + reflected, targets + reflected_targets
+
+    @torch.no_grad()
+    def mirrored_group(self, group: GroupData) -> GroupData:
+        """The group with each sample's mirror image (M s, M a) appended under the same advantages, numbered
+        after the group's `count` samples. Its policy gradient is the mean of the sample's and the image's, which
+        for a mirror-symmetric pi_old is the symmetrised gradient: a step along it keeps pi(M s) = M pi(s) to
+        first order."""
+        mirror = self.mirror
+        assert mirror is not None and group.index is not None and group.count is not None
+        obs = mirror.obs(group.obs)
+        return replace(group, obs=torch.cat([group.obs, obs]),
+                       obs_n=torch.cat([group.obs_n, self.actor.normalize(obs)]),
+                       actions=torch.cat([group.actions, mirror.action(group.actions)]),
+                       obj_adv=torch.cat([group.obj_adv, group.obj_adv]),
+                       cost_adv=torch.cat([group.cost_adv, group.cost_adv]),
+                       index=torch.cat([group.index, group.index + group.count]), count=2 * group.count)
 
     # ---------------------------------------------------------------- the iteration
     def update(self, rollout: Rollout, preferences: torch.Tensor, slices: list[slice]) -> UpdateResult:
@@ -487,8 +509,11 @@ class ComogaUpdater:
 
         targets, steps, modes = [], [], {"normal": 0, "recovery": 0, "infeasible": 0}
         diag_rows: list[dict[str, float]] = []
-        for group in groups:
+        mirror_steps = c.mirror_steps and self.mirror is not None
+        reflected_targets: list[tuple[torch.Tensor, torch.Tensor]] = []
+        for data in groups:
             t0 = time.perf_counter()
+            group = self.mirrored_group(data) if mirror_steps else data
             g, b = self.policy_gradients(group)
             tm.gradients += time.perf_counter() - t0
             t0 = time.perf_counter()
@@ -515,12 +540,16 @@ class ComogaUpdater:
             target, step, shrinks, kl = self.kl_checked_target(group, step)
             row["kl_actual"] = kl
             row["kl_backtracks"] = float(shrinks)
+            if mirror_steps:  # the target on the collected states, then on their images
+                n = data.obs.shape[0]
+                reflected_targets.append((target[0][n:], target[1][n:]))
+                target = (target[0][:n], target[1][:n])
             targets.append(target)
             steps.append(step)
             tm.other += time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        result.metrics.update(self.distill(groups, targets, steps))
+        result.metrics.update(self.distill(groups, targets, steps, reflected_targets if mirror_steps else None))
         tm.distillation += time.perf_counter() - t0
         t0 = time.perf_counter()
         result.metrics.update(self.fit_critics(rollout, adv))
