@@ -198,7 +198,9 @@ class ComogaUpdater:
                  reducer: Reducer | None = None, mirror: Mirror | None = None) -> None:
         """`critic(obs_n, w)` gives [..., N + M] normalised values, objectives first (`modules.build_critic`);
         `reducer` sums the statistics over data-parallel ranks (default: one process); with `mirror` (the env's
-        left/right reflection) the distillation fits every state's mirror image too."""
+        left/right reflection) the distillation fits every state's mirror image too; `config.mirror_steps` needs it."""
+        if config.mirror_steps and mirror is None:
+            raise ValueError("comoga.mirror_steps: needs comoga.mirror_augmentation=true (the fit of the images)")
         self.reducer = reducer or Reducer()
         self.mirror = mirror
         self.actor, self.critic = actor, critic
@@ -471,27 +473,29 @@ class ComogaUpdater:
         computed on the reflected states too (`mirror_steps`) brings its own targets there (`reflected_targets`)."""
         mirror = self.mirror
         assert mirror is not None
-        reflected = []
-        for g in groups:
-            obs = mirror.obs(g.obs)
-            reflected.append(replace(g, obs=obs, obs_n=self.actor.normalize(obs)))
+        reflected = [self.reflected_group(g) for g in groups]
         if reflected_targets is None:
             perm = list(mirror.action.index)
             reflected_targets = [(mirror.action(mean), log_std[..., perm]) for mean, log_std in targets]
         return groups + reflected, targets + reflected_targets
 
     @torch.no_grad()
-    def mirrored_group(self, group: GroupData) -> GroupData:
-        """The group with each sample's mirror image (M s, M a) appended under the same advantages, numbered
-        after the group's `count` samples. Its policy gradient is the mean of the sample's and the image's, which
-        for a mirror-symmetric pi_old is the symmetrised gradient: a step along it keeps pi(M s) = M pi(s) to
-        first order."""
+    def reflected_group(self, group: GroupData) -> GroupData:
+        """Each sample's mirror image (M s, M a), with the sample's advantages and statistics."""
         mirror = self.mirror
-        assert mirror is not None and group.index is not None and group.count is not None
+        assert mirror is not None
         obs = mirror.obs(group.obs)
-        return replace(group, obs=torch.cat([group.obs, obs]),
-                       obs_n=torch.cat([group.obs_n, self.actor.normalize(obs)]),
-                       actions=torch.cat([group.actions, mirror.action(group.actions)]),
+        return replace(group, obs=obs, obs_n=self.actor.normalize(obs), actions=mirror.action(group.actions))
+
+    @torch.no_grad()
+    def mirrored_group(self, group: GroupData) -> GroupData:
+        """The group with its mirror image (`reflected_group`) appended, numbered after the group's `count`
+        samples. Its policy gradient is the mean of the sample's and the image's, which for a mirror-symmetric
+        pi_old is the symmetrised gradient: a step along it keeps pi(M s) = M pi(s) to first order."""
+        assert group.index is not None and group.count is not None
+        image = self.reflected_group(group)
+        return replace(group, obs=torch.cat([group.obs, image.obs]), obs_n=torch.cat([group.obs_n, image.obs_n]),
+                       actions=torch.cat([group.actions, image.actions]),
                        obj_adv=torch.cat([group.obj_adv, group.obj_adv]),
                        cost_adv=torch.cat([group.cost_adv, group.cost_adv]),
                        index=torch.cat([group.index, group.index + group.count]), count=2 * group.count)
@@ -509,7 +513,7 @@ class ComogaUpdater:
 
         targets, steps, modes = [], [], {"normal": 0, "recovery": 0, "infeasible": 0}
         diag_rows: list[dict[str, float]] = []
-        mirror_steps = c.mirror_steps and self.mirror is not None
+        mirror_steps = c.mirror_steps  # the constructor checked that a mirror is set
         reflected_targets: list[tuple[torch.Tensor, torch.Tensor]] = []
         for data in groups:
             t0 = time.perf_counter()

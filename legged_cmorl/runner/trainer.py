@@ -90,8 +90,6 @@ class Trainer:
         bounds = getattr(env, "objective_bounds", None)  # [N, 2] per-step (min, max): a fallen robot scores min
         floor = None if bounds is None else np.asarray(bounds, dtype=np.float64)[:, 0]
         self.trained_thresholds = training_thresholds(env.constraint_thresholds, c.cost_margin)
-        if c.mirror_steps and not c.mirror_augmentation:
-            raise ValueError("comoga.mirror_steps: needs comoga.mirror_augmentation=true (the fit of the images)")
         mirror = required_mirror(env, "comoga.mirror_augmentation") if c.mirror_augmentation else None
         self.updater = ComogaUpdater(self.actor, self.critic, c, self._thresholds_at(0), self.generator,
                                      aggregate_fn, floor, run.algo, self.reducer, mirror)
